@@ -1,0 +1,44 @@
+cmake_minimum_required(VERSION 3.18)
+project(vdb_isofit VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+option(VDB_ISOFIT_BUILD_TESTS "Build the Catch2 test suite" ON)
+option(VDB_ISOFIT_BUILD_BENCH "Build the benchmark helpers in bench/" ON)
+
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(FindOpenVDBDebian)
+find_package(TBB REQUIRED)
+find_package(Threads REQUIRED)
+
+# The library: one .h/.cpp pair per pipeline stage (see README "Architecture").
+file(GLOB VDB_ISOFIT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/vdb_isofit/*.cpp)
+add_library(vdb_isofit ${VDB_ISOFIT_SOURCES})
+add_library(vdb_isofit::vdb_isofit ALIAS vdb_isofit)
+target_include_directories(vdb_isofit PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/src>
+  $<INSTALL_INTERFACE:include>)
+target_link_libraries(vdb_isofit PUBLIC OpenVDB::openvdb TBB::tbb Threads::Threads)
+target_compile_definitions(vdb_isofit PUBLIC VDB_ISOFIT_VERSION="${PROJECT_VERSION}")
+target_compile_options(vdb_isofit PRIVATE -Wall -Wextra -Wpedantic)
+set_target_properties(vdb_isofit PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+add_subdirectory(tools)
+
+if(VDB_ISOFIT_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(VDB_ISOFIT_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
+  add_subdirectory(bench)
+endif()
+
+include(GNUInstallDirs)
+install(TARGETS vdb_isofit EXPORT vdb_isofitTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY src/vdb_isofit DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")

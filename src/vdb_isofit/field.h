@@ -1,0 +1,56 @@
+#pragma once
+/// @file field.h
+/// One level of the volume hierarchy as the fitting stages see it: the normalized scalar field f^l and
+/// the signed distance d^l to its iso-surface S^l, with thread-safe trilinear samplers.
+///
+/// Convention (decided once, in volume.h, at input): every grid here holds the *normalized* field
+///   phi = s * (f - iso),  s = +1 for level sets, s = -1 for fog/density volumes,
+/// so that phi < 0 is inside the material, phi > 0 outside, and S^l = { phi^l = 0 } of the trilinear
+/// extension of phi^l. d^l is a signed distance in world units, positive outside.
+///
+/// Thread safety: a LevelField is immutable and shared; each thread makes its own Sampler (it owns
+/// OpenVDB ValueAccessors, which are not thread-safe). Making a Sampler is cheap (no allocation of voxels).
+
+#include "vdb_isofit/mesh.h"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/Interpolation.h>
+
+namespace vdb_isofit {
+
+/// Immutable view of level l for the fitting stages.
+struct LevelField
+{
+    int level = 0;                         ///< l: 0 is the input resolution
+    double voxelSize = 1.0;                ///< 2^l h, world units
+    openvdb::FloatGrid::ConstPtr phi;      ///< f^l, normalized (phi < 0 inside), world transform of level l
+    openvdb::FloatGrid::ConstPtr distance; ///< d^l, world units, positive outside; narrow band, may be null
+    double bandWidth = 0.0;                ///< world units: |d^l| is exact below this; beyond it d^l is clamped
+
+    /// Per-thread sampler. All positions and results are in world units.
+    class Sampler
+    {
+    public:
+        explicit Sampler(const LevelField& field);
+
+        /// Trilinear phi^l at a world position.
+        float phi(const Vec3& world) const;
+        /// Gradient of trilinear phi^l (central differences of the trilinear extension, world units).
+        Vec3 phiGradient(const Vec3& world) const;
+        /// Signed distance d^l (world units, positive outside); clamped to +-bandWidth outside the band.
+        double distance(const Vec3& world) const;
+        /// Gradient of d^l (unit length where defined; zero vector where it vanishes).
+        Vec3 distanceGradient(const Vec3& world) const;
+
+        const LevelField& field() const { return *mField; }
+
+    private:
+        const LevelField* mField;
+        openvdb::FloatGrid::ConstAccessor mPhiAcc;
+        openvdb::FloatGrid::ConstAccessor mDistAcc;
+    };
+
+    Sampler sampler() const { return Sampler(*this); }
+};
+
+} // namespace vdb_isofit

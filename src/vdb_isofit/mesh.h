@@ -1,0 +1,106 @@
+#pragma once
+/// @file mesh.h
+/// The triangle mesh type of vdb_isofit, made for TBB per-vertex work: flat arrays of positions and
+/// triangles, and an adjacency (one-rings in CSR form) that is cheap to rebuild after a topology change.
+///
+/// Conventions (fixed once, for every stage):
+/// - positions are in world units (double precision);
+/// - triangles are wound counter-clockwise seen from outside the material, so that normals point out of
+///   the material and the enclosed volume of a closed mesh is positive;
+/// - a valid mesh is closed, 2-manifold (every edge in exactly two triangles, every vertex link a single
+///   cycle) and consistently oriented (each interior edge used once in each direction).
+
+#include <openvdb/math/Vec3.h>
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace vdb_isofit {
+
+using Vec3 = openvdb::math::Vec3d;
+using Tri = std::array<int, 3>;
+
+/// A triangle mesh: positions, triangles, and optional per-vertex attributes.
+struct Mesh
+{
+    std::vector<Vec3> points;      ///< vertex positions, world units
+    std::vector<Tri> triangles;    ///< vertex indices, counter-clockwise seen from outside
+    /// Refinement level at which each vertex was created (0 = base mesh vertex); empty when unknown.
+    std::vector<int> vertexLevel;
+
+    size_t vertexCount() const { return points.size(); }
+    size_t triangleCount() const { return triangles.size(); }
+};
+
+/// Vertex adjacency in CSR form. Built from a closed manifold mesh; the one-ring of a vertex is ordered
+/// counter-clockwise (seen from outside) and ringFaces[k] is the triangle (v, ring[k], ring[k+1]).
+/// Cost: O(triangles), one sort. Rebuild after every topology change.
+struct Adjacency
+{
+    std::vector<int> offset;     ///< size vertexCount()+1; ring of v is ring[offset[v] .. offset[v+1])
+    std::vector<int> ring;       ///< neighbour vertices, counter-clockwise
+    std::vector<int> ringFaces;  ///< ringFaces[k]: the triangle between ring[k] and ring[k+1 (cyclic)]
+
+    int valence(int v) const { return offset[v + 1] - offset[v]; }
+
+    /// Build from a closed, manifold, oriented mesh. Throws InternalError if the mesh is not one
+    /// (use validate() for a report instead of an exception).
+    static Adjacency build(const Mesh& mesh);
+};
+
+/// What validate() found. ok() when the mesh is closed, manifold, oriented and has no degenerate or
+/// folded triangles.
+struct ValidationReport
+{
+    bool closed = true;            ///< every edge has two triangles
+    bool manifold = true;          ///< no edge in more than two triangles, every vertex link one cycle
+    bool oriented = true;          ///< every edge used once in each direction
+    size_t unreferencedVertices = 0;
+    size_t degenerateTriangles = 0;  ///< zero area (below areaTolerance) or repeated vertex
+    size_t foldedEdges = 0;          ///< edges whose two triangles' normals make an angle above foldAngle
+    std::string message;             ///< first problem found, human-readable; empty when ok()
+
+    bool ok() const
+    {
+        return closed && manifold && oriented && unreferencedVertices == 0 &&
+               degenerateTriangles == 0 && foldedEdges == 0;
+    }
+};
+
+struct ValidateOptions
+{
+    double areaTolerance = 1e-12;  ///< world units squared; a triangle with smaller area is degenerate (>= 0)
+    double foldAngleDegrees = 170.0; ///< dihedral normal angle above which an edge is folded (0..180]
+    bool checkGeometry = true;     ///< also count degenerate and folded triangles (costs O(triangles))
+};
+
+/// Check the mesh invariants. Cost O(triangles log triangles). Never throws.
+ValidationReport validate(const Mesh& mesh, const ValidateOptions& options = {});
+
+/// Throw InternalError with `where` and the report's message when validate() fails. Called after every
+/// mutation in debug checks (and always in the tests).
+void require_valid(const Mesh& mesh, const char* where, const ValidateOptions& options = {});
+
+/// Topology of a closed mesh: connected components and Euler characteristic V - E + F;
+/// genus = (2 * components - euler) / 2 when the mesh is closed and orientable.
+struct MeshTopology
+{
+    int components = 0;
+    int euler = 0;
+    int genus = 0;
+    std::vector<int> componentOfTriangle; ///< component index of every triangle
+};
+MeshTopology mesh_topology(const Mesh& mesh);
+
+/// Signed enclosed volume (positive for outward-wound closed meshes), world units cubed.
+double enclosed_volume(const Mesh& mesh);
+
+/// Total surface area, world units squared.
+double surface_area(const Mesh& mesh);
+
+/// Area-weighted unit normal of triangle t (zero vector for a degenerate triangle).
+Vec3 triangle_normal(const Mesh& mesh, int t);
+
+} // namespace vdb_isofit

@@ -1,0 +1,12 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
+# One test file per stage plus end-to-end; every test_*.cpp here joins the suite.
+file(GLOB VDB_ISOFIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+file(GLOB VDB_ISOFIT_TEST_HELPERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/helpers*.cpp)
+add_executable(vdb_isofit_tests main.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
+target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
+target_compile_definitions(vdb_isofit_tests PRIVATE
+  VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"
+  VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+add_dependencies(vdb_isofit_tests vdb_isofit_cli)
+catch_discover_tests(vdb_isofit_tests)

@@ -1,0 +1,5 @@
+add_executable(vdb_isofit_cli vdb_isofit.cpp)
+set_target_properties(vdb_isofit_cli PROPERTIES OUTPUT_NAME vdb_isofit)
+target_link_libraries(vdb_isofit_cli PRIVATE vdb_isofit)
+target_compile_options(vdb_isofit_cli PRIVATE -Wall -Wextra -Wpedantic)
+install(TARGETS vdb_isofit_cli RUNTIME DESTINATION bin)
