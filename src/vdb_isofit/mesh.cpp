@@ -1,0 +1,363 @@
+#include "vdb_isofit/mesh.h"
+
+#include "vdb_isofit/errors.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <sstream>
+
+namespace vdb_isofit {
+
+namespace {
+
+// Vertex-to-wedge incidence in CSR form. A wedge of vertex a in triangle (a, b, c) is the pair (b, c):
+// walking around a counter-clockwise (seen from outside) goes from b to c. Counting sort by vertex keeps
+// this O(triangles) with no per-edge map; it is the common core of Adjacency::build and validate().
+struct Wedges
+{
+    std::vector<int> offset; // size V+1
+    std::vector<int> from;   // b
+    std::vector<int> to;     // c
+    std::vector<int> face;   // triangle
+};
+
+bool index_ok(const Tri& t, int n)
+{
+    return t[0] >= 0 && t[0] < n && t[1] >= 0 && t[1] < n && t[2] >= 0 && t[2] < n;
+}
+
+bool repeated(const Tri& t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; }
+
+// Triangles with an index out of range or a repeated vertex are left out (validate() reports them).
+Wedges build_wedges(const Mesh& mesh)
+{
+    const int n = static_cast<int>(mesh.points.size());
+    Wedges w;
+    w.offset.assign(n + 1, 0);
+    for (const Tri& t : mesh.triangles) {
+        if (!index_ok(t, n) || repeated(t)) continue;
+        for (int i = 0; i < 3; ++i) ++w.offset[t[i] + 1];
+    }
+    for (int v = 0; v < n; ++v) w.offset[v + 1] += w.offset[v];
+    const size_t m = static_cast<size_t>(w.offset[n]);
+    w.from.resize(m);
+    w.to.resize(m);
+    w.face.resize(m);
+    std::vector<int> fill(w.offset.begin(), w.offset.end() - 1);
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        if (!index_ok(t, n) || repeated(t)) continue;
+        for (int i = 0; i < 3; ++i) {
+            const int k = fill[t[i]]++;
+            w.from[k] = t[(i + 1) % 3];
+            w.to[k] = t[(i + 2) % 3];
+            w.face[k] = static_cast<int>(f);
+        }
+    }
+    return w;
+}
+
+// Order the wedges of vertex v into one counter-clockwise cycle (in place). Returns false when the
+// wedges do not form exactly one closed cycle (boundary, non-manifold edge or vertex, flipped triangle).
+// Valences are small, so a sort by `from` plus binary search per step is cheap.
+struct LinkScratch
+{
+    std::vector<int> sorted, order, from, to, face;
+};
+
+bool order_link(Wedges& w, int v, LinkScratch& s)
+{
+    std::vector<int>& scratch = s.sorted;
+    const int b = w.offset[v], e = w.offset[v + 1], k = e - b;
+    if (k == 0) return true;
+    scratch.resize(k);
+    std::iota(scratch.begin(), scratch.end(), b);
+    std::sort(scratch.begin(), scratch.end(), [&](int x, int y) { return w.from[x] < w.from[y]; });
+    for (int i = 1; i < k; ++i)
+        if (w.from[scratch[i]] == w.from[scratch[i - 1]]) return false; // edge (v, from) used twice
+    auto find = [&](int key) -> int {
+        int lo = 0, hi = k;
+        while (lo < hi) {
+            const int mid = (lo + hi) / 2;
+            if (w.from[scratch[mid]] < key) lo = mid + 1;
+            else hi = mid;
+        }
+        return (lo < k && w.from[scratch[lo]] == key) ? scratch[lo] : -1;
+    };
+    // Start at the wedge with the smallest `from` for a canonical (deterministic) ring start.
+    std::vector<int>& order = s.order;
+    order.clear();
+    int cur = scratch[0];
+    for (int step = 0; step < k; ++step) {
+        order.push_back(cur);
+        const int next = find(w.to[cur]);
+        if (next < 0) return false; // open link: boundary or flipped neighbour
+        if (step + 1 < k && next == scratch[0]) return false; // closed early: several cycles (bow-tie)
+        cur = next;
+    }
+    if (cur != scratch[0]) return false;
+    std::vector<int>& f = s.from; std::vector<int>& t = s.to; std::vector<int>& fa = s.face;
+    f.resize(k);
+    t.resize(k);
+    fa.resize(k);
+    for (int i = 0; i < k; ++i) {
+        f[i] = w.from[order[i]];
+        t[i] = w.to[order[i]];
+        fa[i] = w.face[order[i]];
+    }
+    std::copy(f.begin(), f.end(), w.from.begin() + b);
+    std::copy(t.begin(), t.end(), w.to.begin() + b);
+    std::copy(fa.begin(), fa.end(), w.face.begin() + b);
+    return true;
+}
+
+Vec3 cross_of(const Mesh& mesh, const Tri& t)
+{
+    const Vec3& a = mesh.points[t[0]];
+    return (mesh.points[t[1]] - a).cross(mesh.points[t[2]] - a);
+}
+
+// Undirected edges in CSR buckets keyed by the smaller endpoint: each entry records the larger endpoint,
+// the triangle, and whether the triangle uses the edge low->high. Sorting inside the (small) buckets
+// groups the uses of each edge.
+struct EdgeUse
+{
+    int hi;
+    int face;
+    bool forward;
+};
+
+std::vector<int> bucket_edges(const Mesh& mesh, std::vector<EdgeUse>& uses)
+{
+    const int n = static_cast<int>(mesh.points.size());
+    std::vector<int> offset(n + 1, 0);
+    for (const Tri& t : mesh.triangles) {
+        if (!index_ok(t, n) || repeated(t)) continue;
+        for (int i = 0; i < 3; ++i) ++offset[std::min(t[i], t[(i + 1) % 3]) + 1];
+    }
+    for (int v = 0; v < n; ++v) offset[v + 1] += offset[v];
+    uses.resize(static_cast<size_t>(offset[n]));
+    std::vector<int> fill(offset.begin(), offset.end() - 1);
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        if (!index_ok(t, n) || repeated(t)) continue;
+        for (int i = 0; i < 3; ++i) {
+            const int a = t[i], b = t[(i + 1) % 3];
+            uses[fill[std::min(a, b)]++] = EdgeUse{std::max(a, b), static_cast<int>(f), a < b};
+        }
+    }
+    for (int v = 0; v < n; ++v)
+        std::sort(uses.begin() + offset[v], uses.begin() + offset[v + 1],
+            [](const EdgeUse& x, const EdgeUse& y) {
+                return x.hi != y.hi ? x.hi < y.hi : x.face < y.face;
+            });
+    return offset;
+}
+
+} // namespace
+
+Adjacency Adjacency::build(const Mesh& mesh)
+{
+    const int n = static_cast<int>(mesh.points.size());
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        if (!index_ok(t, n) || repeated(t)) {
+            throw InternalError("Adjacency::build: triangle " + std::to_string(f) +
+                                " has an out-of-range or repeated vertex index");
+        }
+    }
+    Wedges w = build_wedges(mesh);
+    LinkScratch scratch;
+    for (int v = 0; v < n; ++v) {
+        if (!order_link(w, v, scratch)) {
+            throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
+                                " is not a single oriented cycle (mesh not closed, manifold and oriented)");
+        }
+    }
+    Adjacency adj;
+    adj.offset = std::move(w.offset);
+    adj.ring = std::move(w.from);
+    adj.ringFaces = std::move(w.face);
+    return adj;
+}
+
+ValidationReport validate(const Mesh& mesh, const ValidateOptions& options)
+{
+    ValidationReport r;
+    auto note = [&r](const std::string& msg) {
+        if (r.message.empty()) r.message = msg;
+    };
+    const int n = static_cast<int>(mesh.points.size());
+
+    // Index range and repeated vertices.
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        if (!index_ok(t, n)) {
+            ++r.degenerateTriangles;
+            r.closed = r.manifold = false; // the triangle cannot be placed at all
+            note("triangle " + std::to_string(f) + " has a vertex index out of range");
+        } else if (repeated(t)) {
+            ++r.degenerateTriangles;
+            note("triangle " + std::to_string(f) + " repeats a vertex");
+        }
+    }
+
+    // Edges: closed (two uses), manifold (not more), oriented (one use in each direction).
+    std::vector<EdgeUse> uses;
+    const std::vector<int> offset = bucket_edges(mesh, uses);
+    std::vector<Vec3> normals;
+    if (options.checkGeometry) {
+        normals.resize(mesh.triangles.size());
+        for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+            const Tri& t = mesh.triangles[f];
+            if (!index_ok(t, n) || repeated(t)) continue;
+            const Vec3 c = cross_of(mesh, t);
+            const double len = c.length();
+            if (0.5 * len <= options.areaTolerance) {
+                ++r.degenerateTriangles;
+                note("triangle " + std::to_string(f) + " has zero area");
+            } else {
+                normals[f] = c / len;
+            }
+        }
+    }
+    const double cosFold = std::cos(options.foldAngleDegrees * M_PI / 180.0);
+    for (int v = 0; v < n; ++v) {
+        for (int i = offset[v]; i < offset[v + 1];) {
+            int j = i;
+            while (j < offset[v + 1] && uses[j].hi == uses[i].hi) ++j;
+            const int count = j - i;
+            // Built only when reported: string work per edge would dominate the cost.
+            auto name = [&] { return "edge (" + std::to_string(v) + ", " + std::to_string(uses[i].hi) + ")"; };
+            if (count == 1) {
+                r.closed = false;
+                note(name() + " has one triangle (hole)");
+            } else if (count > 2) {
+                r.manifold = false;
+                note(name() + " has " + std::to_string(count) + " triangles (non-manifold edge)");
+            } else if (uses[i].forward == uses[i + 1].forward) {
+                r.oriented = false;
+                note(name() + " is used twice in the same direction (triangles " +
+                     std::to_string(uses[i].face) + " and " + std::to_string(uses[i + 1].face) +
+                     " inconsistently oriented)");
+            } else if (options.checkGeometry) {
+                const Vec3& n0 = normals[uses[i].face];
+                const Vec3& n1 = normals[uses[i + 1].face];
+                if (n0.lengthSqr() > 0 && n1.lengthSqr() > 0 && n0.dot(n1) < cosFold) {
+                    ++r.foldedEdges;
+                    note(name() + " is folded (its triangles face opposite ways)");
+                }
+            }
+            i = j;
+        }
+    }
+
+    // Vertex links: a single cycle each (catches bow-tie vertices whose edges all look fine).
+    // Only meaningful once edges are two-sided and oriented; otherwise the edge message says enough.
+    Wedges w = build_wedges(mesh);
+    LinkScratch scratch;
+    for (int v = 0; v < n; ++v) {
+        if (w.offset[v + 1] == w.offset[v]) {
+            ++r.unreferencedVertices;
+            note("vertex " + std::to_string(v) + " is used by no triangle");
+            continue;
+        }
+        if (r.closed && r.oriented && r.manifold && !order_link(w, v, scratch)) {
+            r.manifold = false;
+            note("the link of vertex " + std::to_string(v) + " is not a single cycle (non-manifold vertex)");
+        }
+    }
+    return r;
+}
+
+void require_valid(const Mesh& mesh, const char* where, const ValidateOptions& options)
+{
+    const ValidationReport r = validate(mesh, options);
+    if (!r.ok()) {
+        throw InternalError(std::string(where) + ": invalid mesh (" + std::to_string(mesh.vertexCount()) +
+                            " vertices, " + std::to_string(mesh.triangleCount()) + " triangles): " +
+                            r.message);
+    }
+}
+
+MeshTopology mesh_topology(const Mesh& mesh)
+{
+    MeshTopology topo;
+    const int n = static_cast<int>(mesh.points.size());
+    const int nt = static_cast<int>(mesh.triangles.size());
+    // Union-find on triangles, joined through shared edges (edge-connected components, so that a
+    // bow-tie vertex does not merge two surfaces).
+    std::vector<int> parent(nt);
+    std::iota(parent.begin(), parent.end(), 0);
+    auto findRoot = [&parent](int x) {
+        while (parent[x] != x) {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        return x;
+    };
+    std::vector<EdgeUse> uses;
+    const std::vector<int> offset = bucket_edges(mesh, uses);
+    size_t edges = 0;
+    for (int v = 0; v < n; ++v) {
+        for (int i = offset[v]; i < offset[v + 1];) {
+            int j = i + 1;
+            while (j < offset[v + 1] && uses[j].hi == uses[i].hi) {
+                const int a = findRoot(uses[i].face), b = findRoot(uses[j].face);
+                if (a != b) parent[std::max(a, b)] = std::min(a, b);
+                ++j;
+            }
+            ++edges;
+            i = j;
+        }
+    }
+    topo.componentOfTriangle.assign(nt, -1);
+    std::vector<int> label(nt, -1);
+    for (int t = 0; t < nt; ++t) {
+        const int root = findRoot(t);
+        if (label[root] < 0) label[root] = topo.components++;
+        topo.componentOfTriangle[t] = label[root];
+    }
+    std::vector<char> used(n, 0);
+    int usedCount = 0;
+    for (const Tri& t : mesh.triangles)
+        for (int i = 0; i < 3; ++i)
+            if (t[i] >= 0 && t[i] < n && !used[t[i]]) {
+                used[t[i]] = 1;
+                ++usedCount;
+            }
+    topo.euler = usedCount - static_cast<int>(edges) + nt;
+    topo.genus = (2 * topo.components - topo.euler) / 2;
+    return topo;
+}
+
+double enclosed_volume(const Mesh& mesh)
+{
+    if (mesh.points.empty()) return 0.0;
+    // Tetrahedra against a point near the mesh (the first vertex) instead of the origin: the same sum
+    // for a closed mesh, with far less cancellation when the mesh sits far from the origin.
+    const Vec3 o = mesh.points[0];
+    double sum = 0.0;
+    for (const Tri& t : mesh.triangles) {
+        const Vec3 a = mesh.points[t[0]] - o, b = mesh.points[t[1]] - o, c = mesh.points[t[2]] - o;
+        sum += a.dot(b.cross(c));
+    }
+    return sum / 6.0;
+}
+
+double surface_area(const Mesh& mesh)
+{
+    double sum = 0.0;
+    for (const Tri& t : mesh.triangles) sum += cross_of(mesh, t).length();
+    return 0.5 * sum;
+}
+
+Vec3 triangle_normal(const Mesh& mesh, int t)
+{
+    const Vec3 c = cross_of(mesh, mesh.triangles[t]);
+    const double len = c.length();
+    return len > 0.0 ? c / len : Vec3(0.0);
+}
+
+} // namespace vdb_isofit
