@@ -1,0 +1,175 @@
+/// @file field.cpp
+/// LevelField::Sampler: trilinear sampling of phi^l and d^l at world positions.
+///
+/// Why the gradient is analytic: the fitting stages intersect rays with S^l of the *trilinear* phi^l, so the
+/// gradient they need is the gradient of that same piecewise-trilinear function (exact inside a cell, one
+/// stencil fetch), not a finite-difference approximation of it.
+///
+/// Why there is a local distance fallback: when a level carries no distance grid (DistanceOptions can
+/// choose not to build one, see distance.h) the fit still needs d^l near S^l. A few damped Newton steps
+/// from the query point along the phi gradient land on the surface foot q (phi(q)=0); |p - q| is, to first
+/// order in the distance times the curvature, the distance to S^l, and grad phi at q is its gradient.
+
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/field.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace vdb_isofit {
+
+namespace {
+
+/// Trilinear value and index-space gradient of the cell containing index position p.
+template<typename AccT>
+inline float trilinear(const AccT& acc, const openvdb::Vec3d& p, openvdb::Vec3d* gradIndex)
+{
+    const openvdb::Vec3d fl(std::floor(p[0]), std::floor(p[1]), std::floor(p[2]));
+    const openvdb::Vec3d t = p - fl;
+    const openvdb::Coord ijk(static_cast<int>(fl[0]), static_cast<int>(fl[1]), static_cast<int>(fl[2]));
+    float v[2][2][2];
+    openvdb::tools::BoxSampler::getValues(v, acc, ijk);
+    const float value = openvdb::tools::BoxSampler::trilinearInterpolation(v, t);
+    if (gradIndex) {
+        const double u = t[0], w = t[1], s = t[2];
+        // d/dx: differences along x, weighted bilinearly in (y, z); likewise for y and z.
+        double gx = 0, gy = 0, gz = 0;
+        for (int b = 0; b < 2; ++b)
+            for (int c = 0; c < 2; ++c) {
+                const double wy = b ? w : 1 - w, wz = c ? s : 1 - s;
+                gx += (double(v[1][b][c]) - double(v[0][b][c])) * wy * wz;
+            }
+        for (int a = 0; a < 2; ++a)
+            for (int c = 0; c < 2; ++c) {
+                const double wx = a ? u : 1 - u, wz = c ? s : 1 - s;
+                gy += (double(v[a][1][c]) - double(v[a][0][c])) * wx * wz;
+            }
+        for (int a = 0; a < 2; ++a)
+            for (int b = 0; b < 2; ++b) {
+                const double wx = a ? u : 1 - u, wy = b ? w : 1 - w;
+                gz += (double(v[a][b][1]) - double(v[a][b][0])) * wx * wy;
+            }
+        *gradIndex = openvdb::Vec3d(gx, gy, gz);
+    }
+    return value;
+}
+
+/// Local signed distance to {phi = 0} near world (see the file comment); foot receives the surface foot.
+double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& foot)
+{
+    const LevelField& field = smp.field();
+    const double h = field.voxelSize;
+    // Steps are limited to one voxel and the walk to maxWalk: the estimate is meant for points near S^l
+    // (the fit keeps vertices within ~2 voxels); beyond that it only needs the right sign and to be "far"
+    // (the caller clamps it to the band).
+    const double maxStep = h;
+    const double maxWalk = field.bandWidth > 0 ? field.bandWidth + h : 4.0 * h;
+    const double tol = 1e-5 * h;
+    foot = world;
+    const double phi0 = smp.phi(world);
+    if (phi0 == 0.0) return 0.0;
+    const bool inside = phi0 < 0.0;
+    const double sign = inside ? -1.0 : 1.0;
+    auto sameSide = [inside](double f) { return f != 0.0 && (f < 0.0) == inside; };
+
+    Vec3 q = world;
+    double f = phi0;
+    bool converged = false;
+    for (int it = 0; it < 32 && !converged; ++it) {
+        const Vec3 g = smp.phiGradient(q);
+        const double g2 = g.lengthSqr();
+        if (!(g2 > 0.0)) break;  // flat field: no direction to the surface
+        Vec3 step = g * (-f / g2);
+        const double len = step.length();
+        if (len > maxStep) step *= maxStep / len;
+        const Vec3 next = q + step;
+        const double fn = smp.phi(next);
+        if (!sameSide(fn)) {
+            // Reached or crossed S^l: bisect between q and next, which bracket a zero of trilinear phi.
+            Vec3 a = q, b = next;
+            if (fn != 0.0)
+                for (int k = 0; k < 40 && (b - a).length() > tol; ++k) {
+                    const Vec3 m = 0.5 * (a + b);
+                    if (sameSide(smp.phi(m))) a = m; else b = m;
+                }
+            q = fn == 0.0 ? next : 0.5 * (a + b);
+            f = 0.0;
+            converged = true;
+        } else {
+            q = next;
+            f = fn;
+            converged = len < tol;
+        }
+        if ((q - world).length() > maxWalk) break;
+    }
+    foot = q;
+    const double walked = (q - world).length();
+    if (converged) return sign * walked;
+    // No surface within reach (or a flat field): report "at least this far" along the last gradient.
+    const Vec3 g = smp.phiGradient(q);
+    const double gl = g.length();
+    const double rest = gl > 0.0 ? std::abs(f) / gl : maxWalk;
+    return sign * std::min(walked + rest, maxWalk);
+}
+
+} // namespace
+
+LevelField::Sampler::Sampler(const LevelField& field)
+    : mField(&field)
+    , mPhiAcc(field.phi ? field.phi->getConstAccessor()
+                        : throw InternalError("LevelField::Sampler: level has no phi grid (a bug)"))
+    // Without a distance grid the accessor is never used for distances; it points at phi's tree so that
+    // the member is always valid.
+    , mDistAcc(field.distance ? field.distance->getConstAccessor() : field.phi->getConstAccessor())
+{
+}
+
+float LevelField::Sampler::phi(const Vec3& world) const
+{
+    const openvdb::Vec3d p = mField->phi->transform().worldToIndex(world);
+    return openvdb::tools::BoxSampler::sample(mPhiAcc, p);
+}
+
+Vec3 LevelField::Sampler::phiGradient(const Vec3& world) const
+{
+    const openvdb::math::Transform& xform = mField->phi->transform();
+    const openvdb::Vec3d p = xform.worldToIndex(world);
+    openvdb::Vec3d g;
+    trilinear(mPhiAcc, p, &g);
+    // Chain rule: d phi / d world = J^-T (d phi / d index), J the index-to-world Jacobian.
+    return xform.baseMap()->applyIJT(g, p);
+}
+
+double LevelField::Sampler::distance(const Vec3& world) const
+{
+    const double band = mField->bandWidth;
+    if (mField->distance) {
+        const openvdb::Vec3d p = mField->distance->transform().worldToIndex(world);
+        const double d = openvdb::tools::BoxSampler::sample(mDistAcc, p);
+        return band > 0 ? std::clamp(d, -band, band) : d;
+    }
+    Vec3 foot;
+    const double d = local_distance(*this, world, foot);
+    return band > 0 ? std::clamp(d, -band, band) : d;
+}
+
+Vec3 LevelField::Sampler::distanceGradient(const Vec3& world) const
+{
+    Vec3 g;
+    if (mField->distance) {
+        const openvdb::math::Transform& xform = mField->distance->transform();
+        const openvdb::Vec3d p = xform.worldToIndex(world);
+        openvdb::Vec3d gi;
+        trilinear(mDistAcc, p, &gi);
+        g = xform.baseMap()->applyIJT(gi, p);
+    } else {
+        Vec3 foot;
+        local_distance(*this, world, foot);
+        g = phiGradient(foot);
+        if (g.lengthSqr() == 0.0) g = phiGradient(world);
+    }
+    const double len = g.length();
+    return len > 0.0 ? g / len : Vec3(0.0);
+}
+
+} // namespace vdb_isofit

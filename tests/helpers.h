@@ -1,0 +1,68 @@
+#pragma once
+/// @file helpers.h
+/// Analytic test volumes for the vdb_isofit test suite. Each shape has an analytic signed distance (world
+/// units, negative inside the material, exact near the surface) and can be voxelized both as a fog volume
+/// (density, material ABOVE the iso-value) and as an OpenVDB level set (GRID_LEVEL_SET, inside below 0).
+///
+/// Fog voxelization: density = clamp(iso - (high - iso) * sdf / (rampVoxels * h), 0, high), a linear ramp
+/// that reaches `high` rampVoxels voxels inside the surface: density == iso exactly where sdf == 0,
+/// and because the ramp is linear in the distance, trilinear S^0 of the fog grid and of the level set of
+/// the same shape coincide up to the curvature term. Uniform interior leaves are pruned to active tiles,
+/// so fog grids also exercise tiles.
+
+#include "vdb_isofit/mesh.h"
+
+#include <openvdb/openvdb.h>
+
+#include <functional>
+#include <string>
+
+namespace vdb_isofit::test {
+
+/// An analytic solid.
+struct TestShape
+{
+    std::string name;
+    std::function<double(const Vec3&)> sdf;  ///< signed distance, world units, < 0 inside the material
+    openvdb::BBoxd bounds;                   ///< world box that contains the material
+    int components = -1;                     ///< surface components (-1 when not known, e.g. the blob)
+    int eulerCharacteristic = 0;             ///< sum over components of 2 - 2 genus (valid if components >= 0)
+};
+
+enum class ShapeKind { Sphere, Torus, HollowSphere, Vessel, Blob };
+
+/// Sphere of `radius` at `centre` (world units). One component, genus 0.
+TestShape sphere_shape(double radius, const Vec3& centre = Vec3(0.0));
+/// Torus around the z axis: `major` radius of the tube's centre circle, `minor` tube radius. Genus 1.
+TestShape torus_shape(double major, double minor);
+/// Thick hollow sphere: material between radii `inner` < `outer`. Two surfaces (outer and inner).
+TestShape hollow_sphere_shape(double outer, double inner);
+/// Open thin-walled vessel (a bowl): the spherical shell of mid-radius `radius` and thickness `wall`, cut
+/// open above z = cutHeight (world units, |cutHeight| < radius), with a rounded rim. Exact SDF (the "cut
+/// hollow sphere"). One component, genus 0 (a thick bowl is a topological ball).
+TestShape vessel_shape(double radius, double wall, double cutHeight);
+/// Union of `count` random spheres (fixed `seed`) inside a ball of radius `size`. SDF = min of the
+/// spheres' (exact outside, a lower bound of |d| inside, exact zero set). Topology not asserted.
+TestShape blob_shape(unsigned seed, int count, double size);
+
+/// The standard shape of each kind sized for a grid of about `resolution` voxels across (object spans
+/// ~resolution-8 voxels), voxel size `voxelSize`; the vessel's wall is 3 voxels thick.
+TestShape standard_shape(ShapeKind kind, int resolution, double voxelSize = 1.0);
+
+/// Fog volume (GRID_FOG_VOLUME, name "density", background 0) of `shape` with the given transform.
+openvdb::FloatGrid::Ptr make_fog_grid(const TestShape& shape, openvdb::math::Transform::Ptr xform,
+                                      float iso = 500.0f, float high = 1000.0f, double rampVoxels = 2.0);
+openvdb::FloatGrid::Ptr make_fog_grid(const TestShape& shape, double voxelSize, float iso = 500.0f,
+                                      float high = 1000.0f, double rampVoxels = 2.0);
+
+/// Narrow-band level set (GRID_LEVEL_SET, name "surface", background halfWidthVoxels*h, inactive inside
+/// voxels negative by signed flood fill) of `shape`; values are the exact sdf inside the band.
+openvdb::FloatGrid::Ptr make_level_set_grid(const TestShape& shape, openvdb::math::Transform::Ptr xform,
+                                            double halfWidthVoxels = 3.0);
+openvdb::FloatGrid::Ptr make_level_set_grid(const TestShape& shape, double voxelSize,
+                                            double halfWidthVoxels = 3.0);
+
+/// A path under the test temp directory (VDB_ISOFIT_TEST_TMP), created on first use.
+std::string temp_path(const std::string& name);
+
+} // namespace vdb_isofit::test
