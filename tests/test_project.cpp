@@ -98,7 +98,8 @@ TEST_CASE("projection lands on S^l from outside and inside (cases a, b)", "[proj
         CHECK(st.projected == m.vertexCount());
         CHECK(st.cases[r0 > 10 ? 0 : 1] == m.vertexCount());
         CHECK(st.maxMove == Approx(2.5).margin(0.05));
-        CHECK(max_radius_error(m, 10.0) < 0.02); // trilinear S^l of a sampled SDF vs. the analytic sphere
+        // trilinear S^l of a sampled SDF differs from the analytic sphere by up to ~h^2/(4R) = 0.025 voxel
+        CHECK(max_radius_error(m, 10.0) < 0.04);
         const LevelField::Sampler smp(f);
         for (const Vec3& p : m.points) CHECK(std::abs(first_order_distance(smp, p)) < 1e-3);
     }
@@ -136,11 +137,11 @@ TEST_CASE("projection handles vertices beyond the medial axis (cases c, d)", "[p
         CHECK(st.cases[0] == m.vertexCount());
         CHECK(max_radius_error(m, 9.0) < 0.03);
     }
-    SECTION("outer surface from inside the wall (case b) reaches r = 11, not r = 9")
+    SECTION("outer surface from inside the wall, nearer the inner sheet (case c) reaches r = 11, not r = 9")
     {
         Mesh m = icosphere(2, 9.6);
         const ProjectStats st = project(m, f, opt);
-        CHECK(st.cases[1] == m.vertexCount());
+        CHECK(st.cases[2] == m.vertexCount());
         CHECK(max_radius_error(m, 11.0) < 0.03);
     }
 }
@@ -170,7 +171,7 @@ TEST_CASE("projection of a subset moves only the subset", "[project]")
     CHECK(st.considered == subset.size());
     CHECK(st.projected == subset.size());
     for (int v = 0; v < int(m.vertexCount()); ++v) {
-        if (v % 3 == 0) CHECK(std::abs(m.points[v].length() - 10.0) < 0.02);
+        if (v % 3 == 0) CHECK(std::abs(m.points[v].length() - 10.0) < 0.04);
         else CHECK(m.points[v] == before.points[v]);
     }
 }
