@@ -23,6 +23,14 @@ target_include_directories(vdb_isofit PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/src>
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(vdb_isofit PUBLIC OpenVDB::openvdb TBB::tbb Threads::Threads)
+# Scan input (scan_io.cpp): NIfTI through Debian's libnifti2-dev (nifti2_io.h reads NIfTI-1 and -2). Its
+# installed CMake package names library paths that do not exist on Debian, so find the files directly.
+find_path(VDB_ISOFIT_NIFTI_INCLUDE_DIR nifti2_io.h PATH_SUFFIXES nifti REQUIRED)
+find_library(VDB_ISOFIT_NIFTI2_LIBRARY NAMES nifti2 REQUIRED)
+find_library(VDB_ISOFIT_ZNZ_LIBRARY NAMES znz REQUIRED)
+find_package(ZLIB REQUIRED)
+target_include_directories(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})
+target_link_libraries(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY} ZLIB::ZLIB)
 target_compile_definitions(vdb_isofit PUBLIC VDB_ISOFIT_VERSION="${PROJECT_VERSION}")
 target_compile_options(vdb_isofit PRIVATE -Wall -Wextra -Wpedantic)
 set_target_properties(vdb_isofit PROPERTIES POSITION_INDEPENDENT_CODE ON)

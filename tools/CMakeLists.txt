@@ -3,3 +3,9 @@ set_target_properties(vdb_isofit_cli PROPERTIES OUTPUT_NAME vdb_isofit)
 target_link_libraries(vdb_isofit_cli PRIVATE vdb_isofit)
 target_compile_options(vdb_isofit_cli PRIVATE -Wall -Wextra -Wpedantic)
 install(TARGETS vdb_isofit_cli RUNTIME DESTINATION bin)
+
+# Companion tool: NIfTI / INR scan -> .vdb (a fog FloatGrid "density" with the scan's voxel size and origin).
+add_executable(vdb_isofit_convert vdb_isofit_convert.cpp)
+target_link_libraries(vdb_isofit_convert PRIVATE vdb_isofit)
+target_compile_options(vdb_isofit_convert PRIVATE -Wall -Wextra -Wpedantic)
+install(TARGETS vdb_isofit_convert RUNTIME DESTINATION bin)

@@ -1,0 +1,134 @@
+// vdb_isofit_convert: the companion tool that turns a NIfTI or INR scan into a .vdb that vdb_isofit reads.
+//
+//   vdb_isofit_convert INPUT.{nii,nii.gz,hdr,inr,inr.gz} OUTPUT.vdb [--name NAME] [--iso V]
+//                      [--allow-oblique] [--quiet]
+//
+// The output holds one FloatGrid (default name "density", class fog volume) with the scan's values, its
+// voxel size (anisotropic voxels kept as they are; vdb_isofit resamples them) and its origin, and metadata
+// naming the source. With --iso the iso-value is stored as float metadata "iso_value".
+// Exit status: 0 done, 2 usage error, 1 any other error (one line on stderr, no output file).
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/scan_io.h"
+
+#include <openvdb/openvdb.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <string>
+#include <unistd.h>
+
+namespace {
+
+const char* kUsage =
+    "usage: vdb_isofit_convert INPUT OUTPUT.vdb [--name NAME] [--iso V] [--allow-oblique] [--quiet]\n"
+    "  INPUT    a NIfTI-1/2 scan (.nii, .nii.gz, .hdr/.img) or an INRIMAGE-4 scan (.inr, .inr.gz)\n"
+    "  --name   name of the grid written (default: density)\n"
+    "  --iso V  store V as the float metadata 'iso_value' of the grid (vdb_isofit's --iso still wins)\n"
+    "  --allow-oblique  read a rotated NIfTI/INR by dropping its rotation (default: refuse)\n"
+    "  --quiet  print nothing on success\n"
+    "examples:\n"
+    "  vdb_isofit_convert ch2bet.nii.gz brain.vdb --iso 60\n"
+    "  vdb_isofit_convert skull_2.9.inr skull.vdb --iso 2.9 && vdb_isofit skull.vdb -o skull.ply\n";
+
+struct UsageError : std::runtime_error
+{
+    using std::runtime_error::runtime_error;
+};
+
+} // namespace
+
+int main(int argc, char* argv[])
+{
+    std::string input, output;
+    vdb_isofit::ScanReadOptions readOptions;
+    bool quiet = false, haveIso = false;
+    double iso = 0.0;
+    try {
+        for (int i = 1; i < argc; ++i) {
+            const std::string arg = argv[i];
+            auto next = [&]() -> std::string {
+                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
+                return argv[++i];
+            };
+            if (arg == "-h" || arg == "--help") {
+                std::cout << kUsage;
+                return 0;
+            } else if (arg == "--name") {
+                readOptions.gridName = next();
+                if (readOptions.gridName.empty()) throw UsageError("--name needs a non-empty name");
+            } else if (arg == "--iso") {
+                const std::string v = next();
+                char* end = nullptr;
+                iso = std::strtod(v.c_str(), &end);
+                if (end == v.c_str() || *end != '\0') throw UsageError("--iso needs a number, not '" + v + "'");
+                haveIso = true;
+            } else if (arg == "--allow-oblique") {
+                readOptions.allowOblique = true;
+            } else if (arg == "--quiet" || arg == "-q") {
+                quiet = true;
+            } else if (!arg.empty() && arg[0] == '-') {
+                throw UsageError("unknown option " + arg);
+            } else if (input.empty()) {
+                input = arg;
+            } else if (output.empty()) {
+                output = arg;
+            } else {
+                throw UsageError("too many arguments ('" + arg + "')");
+            }
+        }
+        if (input.empty() || output.empty()) throw UsageError("need INPUT and OUTPUT.vdb");
+    } catch (const UsageError& e) {
+        std::cerr << "vdb_isofit_convert: " << e.what() << "\n" << kUsage;
+        return 2;
+    }
+
+    std::string tmp;
+    try {
+        openvdb::initialize();
+        const vdb_isofit::ScanVolume vol = vdb_isofit::read_scan(input, readOptions);
+        const auto& info = vol.info;
+        vol.grid->insertMeta("source_file", openvdb::StringMetadata(std::filesystem::path(input).filename()));
+        vol.grid->insertMeta("source_format", openvdb::StringMetadata(info.format));
+        vol.grid->insertMeta("source_data_type", openvdb::StringMetadata(info.dataType));
+        if (haveIso) vol.grid->insertMeta("iso_value", openvdb::FloatMetadata(float(iso)));
+        if (haveIso && (iso <= info.minValue || iso >= info.maxValue))
+            std::cerr << "vdb_isofit_convert: warning: iso " << iso << " is outside the value range ["
+                      << info.minValue << ", " << info.maxValue << "]: no surface\n";
+
+        // Temporary file in the output's directory, then rename: a failed run leaves no output file.
+        const std::filesystem::path out(output);
+        tmp = (out.parent_path() / (".tmp." + out.filename().string() + "." + std::to_string(getpid()))).string();
+        try {
+            openvdb::io::File file(tmp);
+            openvdb::GridPtrVec grids{vol.grid};
+            file.write(grids);
+            file.close();
+        } catch (const std::exception& e) {
+            throw vdb_isofit::OutputError("cannot write '" + output + "' (" + e.what() +
+                                          "); check that its directory exists and is writable");
+        }
+        std::error_code ec;
+        std::filesystem::rename(tmp, out, ec);
+        if (ec)
+            throw vdb_isofit::OutputError("cannot rename the temporary file to '" + output + "' (" + ec.message() +
+                                          "); check the directory's permissions");
+        tmp.clear();
+        if (!quiet) {
+            std::cerr << "vdb_isofit_convert: " << input << " (" << info.format << ", " << info.dataType
+                      << (info.bigEndian ? " big endian" : "") << ", " << info.dims[0] << "x" << info.dims[1] << "x"
+                      << info.dims[2] << ", voxel " << info.voxelSize[0] << " x " << info.voxelSize[1] << " x "
+                      << info.voxelSize[2] << ", origin (" << info.origin[0] << ", " << info.origin[1] << ", "
+                      << info.origin[2] << ") from " << info.transformSource << ", values [" << info.minValue
+                      << ", " << info.maxValue << "], " << info.activeVoxels << " active voxels) -> " << output
+                      << " grid '" << vol.grid->getName() << "'\n";
+            for (const auto& note : info.notes) std::cerr << "vdb_isofit_convert: note: " << note << "\n";
+        }
+        return 0;
+    } catch (const std::exception& e) {
+        if (!tmp.empty()) std::remove(tmp.c_str());
+        std::cerr << "vdb_isofit_convert: " << e.what() << "\n";
+        return 1;
+    }
+}
