@@ -412,7 +412,10 @@ TEST_CASE("scan_format_of and read_scan dispatch", "[scan_io]")
     NiftiSpec n;
     const std::string nii = tmp_path("no_extension_nii");
     write_file(nii, make_nifti(n));
-    CHECK(read_scan(nii).info.format == "nifti1");
+    CHECK_THROWS_AS(read_scan(nii), InputError); // libnifti needs the extension: the message says rename
+    const std::string renamed = tmp_path("with_extension.nii");
+    write_file(renamed, make_nifti(n));
+    CHECK(read_scan(renamed).info.format == "nifti1");
     const std::string other = tmp_path("other.bin");
     write_file(other, std::vector<unsigned char>(64, 7));
     CHECK_THROWS_AS(read_scan(other), InputError);

@@ -261,7 +261,7 @@ ScanVolume read_nifti(const std::string& path, const ScanReadOptions& options)
 
     ScanInfo info;
     info.format = kind == 0 ? "analyze" : (kind >= 4 ? "nifti2" : "nifti1");
-    info.bigEndian = nim->byteorder == MSB_FIRST;
+    info.bigEndian = nim->byteorder == 2; // MSB_FIRST in nifti2_io.c (not exported)
 
     RawScan raw;
     raw.type = nifti_type_name(nim->datatype);
@@ -448,7 +448,10 @@ ScanVolume read_scan(const std::string& path, const ScanReadOptions& options)
             std::memcpy(&le, head, 4);
             unsigned char r[4] = {head[3], head[2], head[1], head[0]};
             std::memcpy(&be, r, 4);
-            if (le == 348 || le == 540 || be == 348 || be == 540) format = "nifti";
+            if (le == 348 || le == 540 || be == 348 || be == 540)
+                // libnifti finds its files by extension (.nii / .hdr+.img), so it cannot open this name.
+                throw InputError("'" + path + "' looks like NIfTI but has no .nii/.nii.gz/.hdr extension, "
+                                 "which the NIfTI library needs; rename it to .nii (or .nii.gz if gzipped)");
         }
     }
     if (format == "nifti") return read_nifti(path, options);
