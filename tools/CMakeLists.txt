@@ -9,3 +9,9 @@ add_executable(vdb_isofit_convert vdb_isofit_convert.cpp)
 target_link_libraries(vdb_isofit_convert PRIVATE vdb_isofit)
 target_compile_options(vdb_isofit_convert PRIVATE -Wall -Wextra -Wpedantic)
 install(TARGETS vdb_isofit_convert RUNTIME DESTINATION bin)
+
+# The benchmark's synthetic CT-like volumes (shell, torus, vessel) as .vdb with an iso_value metadata.
+add_executable(vdb_isofit_synth vdb_isofit_synth.cpp)
+target_link_libraries(vdb_isofit_synth PRIVATE vdb_isofit)
+target_compile_options(vdb_isofit_synth PRIVATE -Wall -Wextra -Wpedantic)
+install(TARGETS vdb_isofit_synth RUNTIME DESTINATION bin)
