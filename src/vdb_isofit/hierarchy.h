@@ -28,6 +28,8 @@ struct SplitStats
     size_t forcedByBalance = 0;///< red splits done only to keep the forest balanced
     size_t newVertices = 0;    ///< edge midpoints inserted
     size_t greenTriangles = 0; ///< green closure triangles in the new leaf mesh
+    size_t closureSplits = 0;  ///< red splits of leaves that had all three edge midpoints (instead of
+                               ///< green 1-to-4 closure); included in redSplits
 };
 
 class Hierarchy
@@ -64,6 +66,12 @@ public:
     SplitStats splitAll();
     /// Vertices created by the last split()/splitAll().
     const std::vector<int>& newVertices() const;
+
+    /// The midpoint vertex inserted on the edge (a, b) (either order), or -1 if that edge was never
+    /// split. In a crack-free leaf mesh no leaf edge has a midpoint (that would be a hanging vertex).
+    int midpoint(int a, int b) const;
+    /// Number of red triangles in the forest (leaves and inner nodes).
+    size_t redTriangleCount() const;
 
 private:
     struct Impl;
