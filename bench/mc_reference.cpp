@@ -1,0 +1,189 @@
+// mc_reference: the benchmark's reference mesher — OpenVDB's own marching cubes on a .vdb.
+//
+//   mc_reference INPUT.vdb OUTPUT.{ply,obj,off} [--grid NAME] [--iso V] [--adaptivity A]
+//                [--stats FILE.json] [--quiet]
+//
+// Adaptivity 0 (default): full-resolution marching cubes (openvdb::tools::volumeToMesh), every quad split
+// into two triangles along its shorter diagonal. --adaptivity A in (0, 1]: OpenVDB's adaptive mesher, the
+// competitor at a given triangle count. Triangles are wound so that normals point out of the material
+// (positive enclosed volume), the project's convention; volumeToMesh's winding is flipped when needed.
+// Iso-value: --iso, else the grid's float metadata "iso_value", else 0 for a level set; a fog grid without
+// either is an error. The grid is read without delayed loading, so "load" seconds include the voxels.
+// Exit status 0; 2 usage; 1 other errors (one line on stderr).
+#include "vdb_isofit/mesh.h"
+#include "vdb_isofit/mesh_io.h"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/VolumeToMesh.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <string>
+
+namespace {
+
+const char* kUsage =
+    "usage: mc_reference INPUT.vdb OUTPUT.{ply,obj,off} [--grid NAME] [--iso V] [--adaptivity A]\n"
+    "                    [--stats FILE.json] [--quiet]\n"
+    "  --adaptivity A  0 (default) = full-resolution marching cubes; (0,1] = OpenVDB's adaptive mesher\n"
+    "  --iso V         default: the grid's 'iso_value' metadata, or 0 for a level set\n"
+    "  --stats FILE    JSON with seconds (load, mesh, write), vertices, triangles, iso, adaptivity\n";
+
+struct UsageError : std::runtime_error
+{
+    using std::runtime_error::runtime_error;
+};
+
+double seconds_since(std::chrono::steady_clock::time_point t0)
+{
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+} // namespace
+
+int main(int argc, char* argv[])
+{
+    std::string input, output, gridName, statsPath;
+    double iso = 0.0, adaptivity = 0.0;
+    bool haveIso = false, quiet = false;
+    try {
+        for (int i = 1; i < argc; ++i) {
+            const std::string arg = argv[i];
+            auto next = [&]() -> std::string {
+                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
+                return argv[++i];
+            };
+            auto number = [&](const std::string& v) {
+                char* end = nullptr;
+                const double x = std::strtod(v.c_str(), &end);
+                if (end == v.c_str() || *end != '\0' || !std::isfinite(x))
+                    throw UsageError(arg + " needs a number, not '" + v + "'");
+                return x;
+            };
+            if (arg == "-h" || arg == "--help") {
+                std::cout << kUsage;
+                return 0;
+            } else if (arg == "--grid") gridName = next();
+            else if (arg == "--iso") { iso = number(next()); haveIso = true; }
+            else if (arg == "--adaptivity") {
+                adaptivity = number(next());
+                if (adaptivity < 0 || adaptivity > 1) throw UsageError("--adaptivity needs a value in [0, 1]");
+            } else if (arg == "--stats") statsPath = next();
+            else if (arg == "--quiet" || arg == "-q") quiet = true;
+            else if (!arg.empty() && arg[0] == '-') throw UsageError("unknown option " + arg);
+            else if (input.empty()) input = arg;
+            else if (output.empty()) output = arg;
+            else throw UsageError("too many arguments ('" + arg + "')");
+        }
+        if (input.empty() || output.empty()) throw UsageError("need INPUT.vdb and OUTPUT mesh");
+    } catch (const UsageError& e) {
+        std::cerr << "mc_reference: " << e.what() << "\n" << kUsage;
+        return 2;
+    }
+
+    try {
+        openvdb::initialize();
+        const auto t0 = std::chrono::steady_clock::now();
+        openvdb::GridBase::Ptr base;
+        {
+            openvdb::io::File file(input);
+            try {
+                file.open(/*delayLoad=*/false);
+            } catch (const std::exception& e) {
+                throw std::runtime_error("cannot read '" + input + "' as a .vdb (" + e.what() + ")");
+            }
+            if (gridName.empty()) {
+                for (auto it = file.beginName(); it != file.endName(); ++it) {
+                    auto meta = file.readGridMetadata(it.gridName());
+                    if (meta->isType<openvdb::FloatGrid>() || meta->isType<openvdb::DoubleGrid>()) {
+                        gridName = it.gridName();
+                        break;
+                    }
+                }
+                if (gridName.empty()) throw std::runtime_error("'" + input + "' holds no float or double grid");
+            }
+            if (!file.hasGrid(gridName)) throw std::runtime_error("'" + input + "' has no grid named '" + gridName + "'");
+            base = file.readGrid(gridName);
+            file.close();
+        }
+        const bool levelSet = base->getGridClass() == openvdb::GRID_LEVEL_SET;
+        if (!haveIso) {
+            if (auto m = base->getMetadata<openvdb::FloatMetadata>("iso_value")) iso = m->value();
+            else if (auto d = base->getMetadata<openvdb::DoubleMetadata>("iso_value")) iso = d->value();
+            else if (levelSet) iso = 0.0;
+            else throw std::runtime_error("grid '" + gridName + "' has no iso_value metadata; give --iso V");
+        }
+        const double loadSeconds = seconds_since(t0);
+
+        const auto t1 = std::chrono::steady_clock::now();
+        std::vector<openvdb::Vec3s> points;
+        std::vector<openvdb::Vec3I> tris;
+        std::vector<openvdb::Vec4I> quads;
+        double voxelSize = 0.0;
+        if (auto fg = openvdb::GridBase::grid<openvdb::FloatGrid>(base)) {
+            openvdb::tools::volumeToMesh(*fg, points, tris, quads, iso, adaptivity, true);
+            { const auto v = fg->voxelSize(); voxelSize = std::min({v[0], v[1], v[2]}); }
+        } else if (auto dg = openvdb::GridBase::grid<openvdb::DoubleGrid>(base)) {
+            openvdb::tools::volumeToMesh(*dg, points, tris, quads, iso, adaptivity, true);
+            { const auto v = dg->voxelSize(); voxelSize = std::min({v[0], v[1], v[2]}); }
+        } else {
+            throw std::runtime_error("grid '" + gridName + "' is not a float or double grid");
+        }
+        vdb_isofit::Mesh mesh;
+        mesh.points.reserve(points.size());
+        for (const auto& p : points) mesh.points.emplace_back(p[0], p[1], p[2]);
+        mesh.triangles.reserve(tris.size() + 2 * quads.size());
+        for (const auto& t : tris) mesh.triangles.push_back({int(t[0]), int(t[1]), int(t[2])});
+        for (const auto& q : quads) {
+            const auto& P = mesh.points;
+            // Shorter diagonal: the two triangles are closer to equilateral.
+            if ((P[q[0]] - P[q[2]]).lengthSqr() <= (P[q[1]] - P[q[3]]).lengthSqr()) {
+                mesh.triangles.push_back({int(q[0]), int(q[1]), int(q[2])});
+                mesh.triangles.push_back({int(q[0]), int(q[2]), int(q[3])});
+            } else {
+                mesh.triangles.push_back({int(q[0]), int(q[1]), int(q[3])});
+                mesh.triangles.push_back({int(q[1]), int(q[2]), int(q[3])});
+            }
+        }
+        // Orientation: make the enclosed volume positive (normals out of the material).
+        bool flipped = false;
+        if (vdb_isofit::enclosed_volume(mesh) < 0.0) {
+            for (auto& t : mesh.triangles) std::swap(t[1], t[2]);
+            flipped = true;
+        }
+        const double meshSeconds = seconds_since(t1);
+
+        const auto t2 = std::chrono::steady_clock::now();
+        vdb_isofit::write_mesh(output, mesh);
+        const double writeSeconds = seconds_since(t2);
+
+        if (!statsPath.empty()) {
+            std::ostringstream js;
+            js.precision(9);
+            js << "{\n  \"tool\": \"mc_reference\",\n  \"input\": \"" << input << "\",\n  \"grid\": \"" << gridName
+               << "\",\n  \"iso\": " << iso << ",\n  \"adaptivity\": " << adaptivity
+               << ",\n  \"voxel_size\": " << voxelSize << ",\n  \"vertices\": " << mesh.points.size()
+               << ",\n  \"triangles\": " << mesh.triangles.size() << ",\n  \"mc_triangles\": " << tris.size()
+               << ",\n  \"mc_quads\": " << quads.size() << ",\n  \"winding_flipped\": " << (flipped ? "true" : "false")
+               << ",\n  \"seconds\": {\"load\": " << loadSeconds << ", \"mesh\": " << meshSeconds
+               << ", \"write\": " << writeSeconds << ", \"total\": " << seconds_since(t0) << "}\n}\n";
+            std::ofstream out(statsPath);
+            out << js.str();
+            if (!out) throw std::runtime_error("cannot write stats '" + statsPath + "'");
+        }
+        if (!quiet)
+            std::cerr << "mc_reference: " << input << " grid '" << gridName << "' iso " << iso << " adaptivity "
+                      << adaptivity << ": " << mesh.points.size() << " vertices, " << mesh.triangles.size()
+                      << " triangles; load " << loadSeconds << " s, mesh " << meshSeconds << " s, write "
+                      << writeSeconds << " s -> " << output << "\n";
+        return 0;
+    } catch (const std::exception& e) {
+        std::cerr << "mc_reference: " << e.what() << "\n";
+        return 1;
+    }
+}

@@ -1,0 +1,511 @@
+// mesh_compare: metrics of a mesh against the full-resolution reference mesh (issue 4), as JSON.
+//
+//   mesh_compare MESH REFERENCE [--voxel H] [--json OUT.json] [--max-subdivision K]
+//
+// Surface distance, two-sided: sample points on each mesh — its vertices and points inside its faces —
+// and measure the exact distance from each sample to the other mesh's surface (point-triangle distance,
+// nearest triangle found with a bounding-volume hierarchy). Face samples: each triangle is split into k^2
+// congruent sub-triangles, k = ceil(longest edge / H) (1..K, K = 8), and their centroids are the samples,
+// so no two face samples are more than about a voxel apart. Means and RMS are area-weighted (a face sample
+// carries area/k^2, a vertex a third of its triangles' area), so meshes of very different triangle counts
+// are compared on the same footing; max is over all samples. Each is reported in world units, in voxels
+// (H) and in % of the reference's bounding-box diagonal (the paper's error column), per direction and
+// for both directions together ("symmetric": the mean over both sample sets, the max of both).
+//
+// Per mesh: vertices, triangles, minimum angle per triangle (mean; share below 10, 20, 30 degrees), share
+// of vertices of valence 6, closed / manifold / oriented (validate()), components, Euler characteristic,
+// genus (mesh_topology()), components above 0.1% of the surface area and their total genus, area, volume.
+// H defaults to the reference's mean edge length / 1.0 when not given (give the volume's voxel size).
+// Exit status 0; 2 usage; 1 other errors.
+#include "vdb_isofit/mesh.h"
+#include "vdb_isofit/mesh_io.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <limits>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+using vdb_isofit::Mesh;
+using vdb_isofit::Vec3;
+
+namespace {
+
+// ---------------------------------------------------------------- exact point-triangle distance
+/// Closest point on triangle abc to p (Ericson, Real-Time Collision Detection, 5.1.5): exact, by regions.
+Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c)
+{
+    const Vec3 ab = b - a, ac = c - a, ap = p - a;
+    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+    if (d1 <= 0 && d2 <= 0) return a;
+    const Vec3 bp = p - b;
+    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+    if (d3 >= 0 && d4 <= d3) return b;
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+    const Vec3 cp = p - c;
+    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+    if (d6 >= 0 && d5 <= d6) return c;
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    const double denom = 1.0 / (va + vb + vc);
+    return a + ab * (vb * denom) + ac * (vc * denom);
+}
+
+// ---------------------------------------------------------------- BVH over triangles
+struct Box
+{
+    Vec3 lo{std::numeric_limits<double>::max()}, hi{-std::numeric_limits<double>::max()};
+    void add(const Vec3& p)
+    {
+        for (int d = 0; d < 3; ++d) {
+            lo[d] = std::min(lo[d], p[d]);
+            hi[d] = std::max(hi[d], p[d]);
+        }
+    }
+    void add(const Box& b) { add(b.lo); add(b.hi); }
+    double dist2(const Vec3& p) const
+    {
+        double s = 0;
+        for (int d = 0; d < 3; ++d) {
+            const double e = p[d] < lo[d] ? lo[d] - p[d] : (p[d] > hi[d] ? p[d] - hi[d] : 0.0);
+            s += e * e;
+        }
+        return s;
+    }
+};
+
+/// Median-split BVH, leaves of up to 4 triangles. Nearest-triangle query by best-first descent with
+/// box-distance pruning: exact, and fast also for points far from the surface (a missing component).
+class TriangleBvh
+{
+public:
+    explicit TriangleBvh(const Mesh& m) : mMesh(m)
+    {
+        const size_t n = m.triangles.size();
+        mOrder.resize(n);
+        std::iota(mOrder.begin(), mOrder.end(), 0);
+        mBoxes.resize(n);
+        mCentroids.resize(n);
+        for (size_t t = 0; t < n; ++t) {
+            const auto& tri = m.triangles[t];
+            for (int k = 0; k < 3; ++k) mBoxes[t].add(m.points[tri[k]]);
+            mCentroids[t] = (m.points[tri[0]] + m.points[tri[1]] + m.points[tri[2]]) / 3.0;
+        }
+        mNodes.reserve(2 * n / 4 + 2);
+        if (n > 0) build(0, n);
+    }
+
+    /// Distance from p to the mesh (infinity for an empty mesh).
+    double distance(const Vec3& p) const
+    {
+        double best2 = std::numeric_limits<double>::infinity();
+        if (mNodes.empty()) return best2;
+        int stack[128];
+        int top = 0;
+        stack[top++] = 0;
+        while (top > 0) {
+            const Node& node = mNodes[stack[--top]];
+            if (node.box.dist2(p) >= best2) continue;
+            if (node.count > 0) {
+                for (int i = node.first; i < node.first + node.count; ++i) {
+                    const auto& tri = mMesh.triangles[mOrder[i]];
+                    const Vec3 q = closest_on_triangle(p, mMesh.points[tri[0]], mMesh.points[tri[1]],
+                                                       mMesh.points[tri[2]]);
+                    best2 = std::min(best2, (q - p).lengthSqr());
+                }
+                continue;
+            }
+            const double dl = mNodes[node.left].box.dist2(p), dr = mNodes[node.right].box.dist2(p);
+            // Push the farther child first so the nearer one is searched first.
+            if (dl < dr) {
+                if (dr < best2) stack[top++] = node.right;
+                if (dl < best2) stack[top++] = node.left;
+            } else {
+                if (dl < best2) stack[top++] = node.left;
+                if (dr < best2) stack[top++] = node.right;
+            }
+        }
+        return std::sqrt(best2);
+    }
+
+private:
+    struct Node
+    {
+        Box box;
+        int left = -1, right = -1, first = 0, count = 0;
+    };
+
+    int build(size_t begin, size_t end)
+    {
+        const int id = int(mNodes.size());
+        mNodes.emplace_back();
+        Box box, cbox;
+        for (size_t i = begin; i < end; ++i) {
+            box.add(mBoxes[mOrder[i]]);
+            cbox.add(mCentroids[mOrder[i]]);
+        }
+        mNodes[id].box = box;
+        if (end - begin <= 4) {
+            mNodes[id].first = int(begin);
+            mNodes[id].count = int(end - begin);
+            return id;
+        }
+        const Vec3 ext = cbox.hi - cbox.lo;
+        const int axis = ext[0] >= ext[1] && ext[0] >= ext[2] ? 0 : (ext[1] >= ext[2] ? 1 : 2);
+        const size_t mid = (begin + end) / 2;
+        std::nth_element(mOrder.begin() + begin, mOrder.begin() + mid, mOrder.begin() + end,
+                         [&](int a, int b) { return mCentroids[a][axis] < mCentroids[b][axis]; });
+        const int l = build(begin, mid);
+        const int r = build(mid, end);
+        mNodes[id].left = l;
+        mNodes[id].right = r;
+        return id;
+    }
+
+    const Mesh& mMesh;
+    std::vector<int> mOrder;
+    std::vector<Box> mBoxes;
+    std::vector<Vec3> mCentroids;
+    std::vector<Node> mNodes;
+};
+
+// ---------------------------------------------------------------- samples and distances
+struct Samples
+{
+    std::vector<Vec3> points;
+    std::vector<double> weights; // area carried by each sample
+    size_t vertexSamples = 0;
+};
+
+double tri_area(const Mesh& m, const vdb_isofit::Tri& t)
+{
+    return 0.5 * (m.points[t[1]] - m.points[t[0]]).cross(m.points[t[2]] - m.points[t[0]]).length();
+}
+
+Samples make_samples(const Mesh& m, double h, int maxK)
+{
+    Samples s;
+    std::vector<double> vertexArea(m.points.size(), 0.0);
+    std::vector<char> used(m.points.size(), 0);
+    for (const auto& t : m.triangles) {
+        const double a = tri_area(m, t);
+        for (int k = 0; k < 3; ++k) {
+            vertexArea[t[k]] += a / 3.0;
+            used[t[k]] = 1;
+        }
+    }
+    for (size_t v = 0; v < m.points.size(); ++v)
+        if (used[v]) {
+            s.points.push_back(m.points[v]);
+            s.weights.push_back(vertexArea[v]);
+        }
+    s.vertexSamples = s.points.size();
+    for (const auto& t : m.triangles) {
+        const Vec3 &A = m.points[t[0]], &B = m.points[t[1]], &C = m.points[t[2]];
+        const double longest = std::max({(B - A).length(), (C - B).length(), (A - C).length()});
+        const int k = std::clamp(int(std::ceil(longest / h)), 1, maxK);
+        const double w = tri_area(m, t) / double(k * k);
+        // Centroids of the k^2 sub-triangles of the regular subdivision, in barycentric steps of 1/k.
+        for (int i = 0; i < k; ++i)
+            for (int j = 0; i + j < k; ++j) {
+                // upward sub-triangle (i,j),(i+1,j),(i,j+1)
+                double u = (i + 1.0 / 3.0) / k, v = (j + 1.0 / 3.0) / k;
+                s.points.push_back(A + (B - A) * u + (C - A) * v);
+                s.weights.push_back(w);
+                if (i + j + 1 < k) { // downward sub-triangle (i+1,j),(i,j+1),(i+1,j+1)
+                    u = (i + 2.0 / 3.0) / k;
+                    v = (j + 2.0 / 3.0) / k;
+                    s.points.push_back(A + (B - A) * u + (C - A) * v);
+                    s.weights.push_back(w);
+                }
+            }
+    }
+    return s;
+}
+
+struct DistanceStats
+{
+    double mean = 0, rms = 0, max = 0, weight = 0, sum = 0, sum2 = 0;
+    size_t samples = 0, vertexSamples = 0;
+};
+
+DistanceStats distances(const Samples& s, const TriangleBvh& bvh)
+{
+    std::vector<double> d(s.points.size());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, s.points.size(), 1024), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) d[i] = bvh.distance(s.points[i]);
+    });
+    DistanceStats st;
+    // Serial sums in sample order: the same result for any thread count.
+    for (size_t i = 0; i < d.size(); ++i) {
+        st.sum += s.weights[i] * d[i];
+        st.sum2 += s.weights[i] * d[i] * d[i];
+        st.weight += s.weights[i];
+        st.max = std::max(st.max, d[i]);
+    }
+    st.samples = d.size();
+    st.vertexSamples = s.vertexSamples;
+    if (st.weight > 0) {
+        st.mean = st.sum / st.weight;
+        st.rms = std::sqrt(st.sum2 / st.weight);
+    }
+    return st;
+}
+
+// ---------------------------------------------------------------- mesh metrics
+struct MeshMetrics
+{
+    size_t vertices = 0, triangles = 0;
+    double minAngleMean = 0, below10 = 0, below20 = 0, below30 = 0, valence6 = 0;
+    double meanEdge = 0, area = 0, volume = 0;
+    bool closed = false, manifold = false, oriented = false;
+    size_t degenerate = 0, folded = 0;
+    int components = 0, euler = 0, genus = 0, significantComponents = 0, significantGenus = 0;
+    std::string validation;
+    Box bbox;
+};
+
+MeshMetrics mesh_metrics(const Mesh& m)
+{
+    MeshMetrics r;
+    r.vertices = m.points.size();
+    r.triangles = m.triangles.size();
+    for (const auto& p : m.points) r.bbox.add(p);
+    // Minimum angle per triangle.
+    size_t b10 = 0, b20 = 0, b30 = 0;
+    double sumMin = 0;
+    for (const auto& t : m.triangles) {
+        double mn = 0.0;
+        const Vec3 &A = m.points[t[0]], &B = m.points[t[1]], &C = m.points[t[2]];
+        auto angle = [](const Vec3& u, const Vec3& v) {
+            return std::atan2(u.cross(v).length(), u.dot(v)) * 180.0 / M_PI;
+        };
+        if ((B - A).lengthSqr() > 0 && (C - A).lengthSqr() > 0 && (C - B).lengthSqr() > 0)
+            mn = std::min({angle(B - A, C - A), angle(A - B, C - B), angle(A - C, B - C)});
+        sumMin += mn;
+        b10 += mn < 10.0;
+        b20 += mn < 20.0;
+        b30 += mn < 30.0;
+    }
+    if (r.triangles) {
+        r.minAngleMean = sumMin / r.triangles;
+        r.below10 = double(b10) / r.triangles;
+        r.below20 = double(b20) / r.triangles;
+        r.below30 = double(b30) / r.triangles;
+    }
+    // Unique edges: valence (distinct neighbours) and per-component edge counts.
+    std::vector<std::pair<uint64_t, int>> edges;
+    edges.reserve(3 * m.triangles.size());
+    for (size_t t = 0; t < m.triangles.size(); ++t)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t a = uint32_t(m.triangles[t][k]), b = uint32_t(m.triangles[t][(k + 1) % 3]);
+            edges.push_back({(uint64_t(std::min(a, b)) << 32) | std::max(a, b), int(t)});
+        }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int> valence(m.points.size(), 0);
+    double edgeSum = 0;
+    size_t edgeCount = 0;
+    const auto topo = vdb_isofit::mesh_topology(m);
+    r.components = topo.components;
+    r.euler = topo.euler;
+    r.genus = topo.genus;
+    std::vector<long> compV(topo.components, 0), compE(topo.components, 0), compF(topo.components, 0);
+    std::vector<double> compArea(topo.components, 0.0);
+    for (size_t i = 0; i < edges.size(); ++i) {
+        if (i > 0 && edges[i].first == edges[i - 1].first) continue;
+        const int a = int(edges[i].first >> 32), b = int(edges[i].first & 0xffffffffu);
+        ++valence[a];
+        ++valence[b];
+        edgeSum += (m.points[a] - m.points[b]).length();
+        ++edgeCount;
+        if (!topo.componentOfTriangle.empty()) ++compE[topo.componentOfTriangle[edges[i].second]];
+    }
+    r.meanEdge = edgeCount ? edgeSum / edgeCount : 0.0;
+    size_t usedVertices = 0, six = 0;
+    for (int v : valence)
+        if (v > 0) {
+            ++usedVertices;
+            six += v == 6;
+        }
+    r.valence6 = usedVertices ? double(six) / usedVertices : 0.0;
+    if (!topo.componentOfTriangle.empty()) {
+        std::vector<int> compOfVertex(m.points.size(), -1);
+        for (size_t t = 0; t < m.triangles.size(); ++t) {
+            const int c = topo.componentOfTriangle[t];
+            ++compF[c];
+            compArea[c] += tri_area(m, m.triangles[t]);
+            for (int k = 0; k < 3; ++k) compOfVertex[m.triangles[t][k]] = c;
+        }
+        for (int c : compOfVertex)
+            if (c >= 0) ++compV[c];
+    }
+    r.area = vdb_isofit::surface_area(m);
+    r.volume = vdb_isofit::enclosed_volume(m);
+    for (int c = 0; c < topo.components; ++c)
+        if (compArea[c] > 1e-3 * r.area) {
+            ++r.significantComponents;
+            r.significantGenus += int((2 - (compV[c] - compE[c] + compF[c])) / 2);
+        }
+    vdb_isofit::ValidateOptions vo;
+    const auto rep = vdb_isofit::validate(m, vo);
+    r.closed = rep.closed;
+    r.manifold = rep.manifold;
+    r.oriented = rep.oriented;
+    r.degenerate = rep.degenerateTriangles;
+    r.folded = rep.foldedEdges;
+    r.validation = rep.message;
+    return r;
+}
+
+std::string json_string(const std::string& s)
+{
+    std::string o = "\"";
+    for (char c : s) {
+        if (c == '"' || c == '\\') o += '\\';
+        if (c == '\n') { o += "\\n"; continue; }
+        o += c;
+    }
+    return o + "\"";
+}
+
+void write_metrics(std::ostream& o, const MeshMetrics& r, const std::string& indent)
+{
+    o << "{\n"
+      << indent << "  \"vertices\": " << r.vertices << ",\n"
+      << indent << "  \"triangles\": " << r.triangles << ",\n"
+      << indent << "  \"min_angle_mean_deg\": " << r.minAngleMean << ",\n"
+      << indent << "  \"min_angle_below_10\": " << r.below10 << ",\n"
+      << indent << "  \"min_angle_below_20\": " << r.below20 << ",\n"
+      << indent << "  \"min_angle_below_30\": " << r.below30 << ",\n"
+      << indent << "  \"valence6\": " << r.valence6 << ",\n"
+      << indent << "  \"mean_edge\": " << r.meanEdge << ",\n"
+      << indent << "  \"closed\": " << (r.closed ? "true" : "false") << ",\n"
+      << indent << "  \"manifold\": " << (r.manifold ? "true" : "false") << ",\n"
+      << indent << "  \"oriented\": " << (r.oriented ? "true" : "false") << ",\n"
+      << indent << "  \"degenerate_triangles\": " << r.degenerate << ",\n"
+      << indent << "  \"folded_edges\": " << r.folded << ",\n"
+      << indent << "  \"validation\": " << json_string(r.validation) << ",\n"
+      << indent << "  \"components\": " << r.components << ",\n"
+      << indent << "  \"euler\": " << r.euler << ",\n"
+      << indent << "  \"genus\": " << r.genus << ",\n"
+      << indent << "  \"significant_components\": " << r.significantComponents << ",\n"
+      << indent << "  \"significant_genus\": " << r.significantGenus << ",\n"
+      << indent << "  \"area\": " << r.area << ",\n"
+      << indent << "  \"volume\": " << r.volume << "\n"
+      << indent << "}";
+}
+
+void write_distance(std::ostream& o, const DistanceStats& d, double h, double diag, const std::string& indent)
+{
+    o << "{\"samples\": " << d.samples << ", \"vertex_samples\": " << d.vertexSamples << ",\n"
+      << indent << "  \"mean\": " << d.mean << ", \"rms\": " << d.rms << ", \"max\": " << d.max << ",\n"
+      << indent << "  \"mean_voxels\": " << d.mean / h << ", \"rms_voxels\": " << d.rms / h
+      << ", \"max_voxels\": " << d.max / h << ",\n"
+      << indent << "  \"mean_pct_diag\": " << 100.0 * d.mean / diag << ", \"rms_pct_diag\": " << 100.0 * d.rms / diag
+      << ", \"max_pct_diag\": " << 100.0 * d.max / diag << "}";
+}
+
+struct UsageError : std::runtime_error
+{
+    using std::runtime_error::runtime_error;
+};
+
+const char* kUsage = "usage: mesh_compare MESH REFERENCE [--voxel H] [--json OUT.json] [--max-subdivision K]\n";
+
+} // namespace
+
+int main(int argc, char* argv[])
+{
+    std::string meshPath, refPath, jsonPath;
+    double h = 0.0;
+    int maxK = 8;
+    try {
+        for (int i = 1; i < argc; ++i) {
+            const std::string arg = argv[i];
+            auto next = [&]() -> std::string {
+                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
+                return argv[++i];
+            };
+            if (arg == "-h" || arg == "--help") {
+                std::cout << kUsage;
+                return 0;
+            } else if (arg == "--voxel") {
+                h = std::atof(next().c_str());
+                if (!(h > 0)) throw UsageError("--voxel needs a positive number");
+            } else if (arg == "--json") jsonPath = next();
+            else if (arg == "--max-subdivision") {
+                maxK = std::atoi(next().c_str());
+                if (maxK < 1 || maxK > 64) throw UsageError("--max-subdivision needs 1..64");
+            } else if (!arg.empty() && arg[0] == '-') throw UsageError("unknown option " + arg);
+            else if (meshPath.empty()) meshPath = arg;
+            else if (refPath.empty()) refPath = arg;
+            else throw UsageError("too many arguments");
+        }
+        if (meshPath.empty() || refPath.empty()) throw UsageError("need MESH and REFERENCE");
+    } catch (const UsageError& e) {
+        std::cerr << "mesh_compare: " << e.what() << "\n" << kUsage;
+        return 2;
+    }
+    try {
+        const Mesh mesh = vdb_isofit::read_mesh(meshPath);
+        const Mesh ref = vdb_isofit::read_mesh(refPath);
+        if (mesh.triangles.empty()) throw std::runtime_error("'" + meshPath + "' has no triangles");
+        if (ref.triangles.empty()) throw std::runtime_error("'" + refPath + "' has no triangles");
+        const MeshMetrics mm = mesh_metrics(mesh), rm = mesh_metrics(ref);
+        if (h <= 0) h = rm.meanEdge;
+        const double diag = (rm.bbox.hi - rm.bbox.lo).length();
+        const TriangleBvh meshBvh(mesh), refBvh(ref);
+        const DistanceStats toRef = distances(make_samples(mesh, h, maxK), refBvh);
+        const DistanceStats toMesh = distances(make_samples(ref, h, maxK), meshBvh);
+        DistanceStats both;
+        both.samples = toRef.samples + toMesh.samples;
+        both.vertexSamples = toRef.vertexSamples + toMesh.vertexSamples;
+        both.weight = toRef.weight + toMesh.weight;
+        both.mean = (toRef.sum + toMesh.sum) / both.weight;
+        both.rms = std::sqrt((toRef.sum2 + toMesh.sum2) / both.weight);
+        both.max = std::max(toRef.max, toMesh.max);
+
+        std::ostringstream o;
+        o.precision(8);
+        o << "{\n  \"mesh_file\": " << json_string(meshPath) << ",\n  \"reference_file\": " << json_string(refPath)
+          << ",\n  \"voxel_size\": " << h << ",\n  \"reference_diagonal\": " << diag << ",\n  \"mesh\": ";
+        write_metrics(o, mm, "  ");
+        o << ",\n  \"reference\": ";
+        write_metrics(o, rm, "  ");
+        o << ",\n  \"distance\": {\n    \"mesh_to_reference\": ";
+        write_distance(o, toRef, h, diag, "    ");
+        o << ",\n    \"reference_to_mesh\": ";
+        write_distance(o, toMesh, h, diag, "    ");
+        o << ",\n    \"symmetric\": ";
+        write_distance(o, both, h, diag, "    ");
+        o << "\n  }\n}\n";
+        if (jsonPath.empty()) {
+            std::cout << o.str();
+        } else {
+            const std::string tmp = jsonPath + ".tmp";
+            {
+                std::ofstream out(tmp);
+                out << o.str();
+                if (!out) throw std::runtime_error("cannot write '" + jsonPath + "'");
+            }
+            if (std::rename(tmp.c_str(), jsonPath.c_str()) != 0)
+                throw std::runtime_error("cannot rename to '" + jsonPath + "'");
+        }
+        return 0;
+    } catch (const std::exception& e) {
+        std::cerr << "mesh_compare: " << e.what() << "\n";
+        return 1;
+    }
+}
