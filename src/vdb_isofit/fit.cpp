@@ -1,0 +1,248 @@
+/// @file fit.cpp
+/// The level schedule of paper section 4 and the output measurement.
+
+#include "vdb_isofit/fit.h"
+
+#include "vdb_isofit/errors.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+#include <string>
+
+namespace vdb_isofit {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0)
+{
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+void say(const FitOptions& o, const std::string& line)
+{
+    if (o.progress) o.progress(line);
+}
+
+/// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
+/// vertices end on S^l (except the failures, which are counted).
+ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
+{
+    const Mesh& mesh = h.mesh();
+    const Adjacency adj = Adjacency::build(mesh);
+    ProjectStats first = project(mesh, adj, f, h.points(), o.projection);
+    ls.meanMove = first.meanMove;
+    ls.maxMove = first.maxMove;
+    ProjectStats last = first;
+    for (int r = 0; r < rounds; ++r) {
+        relax(mesh, adj, h.points(), o.relaxation);
+        last = project(mesh, adj, f, h.points(), o.projection);
+        ++ls.rounds;
+    }
+    ls.projectionFailures = last.failed;
+    return last;
+}
+
+/// The pipeline's own invariant check: topology only (closed, manifold, oriented). Geometric folds are
+/// reported by the tests and the stats, not turned into a failure of a long run.
+void check_mesh(const Hierarchy& h, const char* where)
+{
+    ValidateOptions vo;
+    vo.checkGeometry = false;
+    require_valid(h.mesh(), where, vo);
+}
+
+std::string level_line(const LevelStats& ls, int L, const Hierarchy& h, const char* what)
+{
+    std::ostringstream s;
+    s.precision(3);
+    s << "level " << ls.level << " of " << L << ": " << what << ", " << h.mesh().vertexCount() << " vertices, "
+      << h.mesh().triangleCount() << " triangles, " << ls.projectionFailures << " failed projections, "
+      << std::fixed << ls.seconds << " s";
+    return s.str();
+}
+
+} // namespace
+
+void check_options(const FitOptions& o)
+{
+    if (!(o.epsilon >= 0.0)) throw OptionError("epsilon must be >= 0 world units (0 = use epsilon in voxels)");
+    if (o.epsilon == 0.0 && !(o.epsilonVoxels > 0.0))
+        throw OptionError("epsilon in voxels must be > 0, got " + std::to_string(o.epsilonVoxels));
+    if (!(o.coarseEpsilonScale > 0.0)) throw OptionError("coarse epsilon scale must be > 0");
+    if (o.roundsPerLevel < 0 || o.adaptiveRounds < 0 || o.roundsAfterRefine < 0)
+        throw OptionError("fit round counts must be >= 0");
+    if (!(o.minEdgeVoxels >= 0.0)) throw OptionError("minimum edge must be >= 0 voxels");
+    if (o.maxTriangles < 1) throw OptionError("maximum triangle count must be >= 1");
+    check_options(o.projection);
+    if (!(o.relaxation.damping > 0.0 && o.relaxation.damping <= 1.0))
+        throw OptionError("relaxation damping must be in (0, 1], got " + std::to_string(o.relaxation.damping));
+    if (o.relaxation.iterations < 1) throw OptionError("relaxation iterations must be >= 1");
+}
+
+double epsilon_world(const FitOptions& o, double h0)
+{
+    return o.epsilon > 0.0 ? o.epsilon : o.epsilonVoxels * h0;
+}
+
+void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const FitOptions& o, FitStats& stats)
+{
+    check_options(o);
+    if (levels.empty()) throw InternalError("fit_hierarchy: no levels (a bug)");
+    const int L = int(levels.size()) - 1;
+    const double h0 = levels[0].voxelSize;
+    const double eps = epsilon_world(o, h0);
+    stats.epsilonWorld = eps;
+    stats.epsilonVoxels = eps / h0;
+    const double minEdge = o.minEdgeVoxels * h0;
+
+    auto refine_options = [&](int l, bool uniform) {
+        RefineOptions ro;
+        ro.uniform = uniform;
+        ro.epsilon = l == 0 ? eps : o.coarseEpsilonScale * std::ldexp(eps, l);
+        ro.minEdge = minEdge;
+        ro.projection = o.projection;
+        return ro;
+    };
+
+    // Coarse-to-fine: fit at level l, then refine against it. With a single level, start at 0.
+    for (int l = std::max(0, L - 1); l >= 0; --l) {
+        const auto t0 = Clock::now();
+        const LevelField& f = levels[l];
+        LevelStats ls;
+        ls.level = l;
+        ls.voxelSize = f.voxelSize;
+        ls.trianglesIn = h.mesh().triangleCount();
+        fit_rounds(h, f, o.roundsPerLevel, o, ls);
+
+        const bool uniform = l >= 1 && o.uniformCoarseLevels;
+        const size_t T = h.mesh().triangleCount();
+        if (uniform && 4 * T > o.maxTriangles) {
+            stats.warnings.push_back("level " + std::to_string(l) + ": uniform step skipped (triangle limit)");
+        } else {
+            const RefineStats rs = refine(h, f, refine_options(l, uniform));
+            ls.uniform = uniform;
+            ls.refineMarked = rs.marked;
+            ls.refineBlocked = rs.blockedByMinEdge;
+            check_mesh(h, "fit: after refinement");
+        }
+        ls.trianglesOut = h.mesh().triangleCount();
+        ls.verticesOut = h.mesh().vertexCount();
+        ls.seconds = seconds_since(t0);
+        say(o, level_line(ls, L, h, uniform ? "fitted, uniform step" : "fitted, adaptive step"));
+        stats.perLevel.push_back(ls);
+    }
+
+    // Adaptive rounds at level 0 until nothing exceeds epsilon (or a limit).
+    const LevelField& f0 = levels[0];
+    stats.stopReason = "adaptive round limit reached";
+    stats.adaptiveRoundsDone = 0;
+    for (int k = 0; k < o.adaptiveRounds; ++k) {
+        const LevelStats& prev = stats.perLevel.back();
+        if (prev.refineMarked == 0 && !prev.uniform) {
+            stats.stopReason = prev.refineBlocked ? "only triangles at the minimum edge length exceed epsilon"
+                                                  : "no triangle exceeds epsilon";
+            break;
+        }
+        const auto t0 = Clock::now();
+        LevelStats ls;
+        ls.level = 0;
+        ls.voxelSize = f0.voxelSize;
+        ls.trianglesIn = h.mesh().triangleCount();
+        fit_rounds(h, f0, o.roundsAfterRefine, o, ls);
+        RefineOptions ro = refine_options(0, false);
+        // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
+        std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro);
+        if (h.mesh().triangleCount() + 6 * marked.size() > o.maxTriangles) {
+            stats.stopReason = "triangle limit reached";
+            ls.trianglesOut = h.mesh().triangleCount();
+            ls.verticesOut = h.mesh().vertexCount();
+            ls.seconds = seconds_since(t0);
+            stats.perLevel.push_back(ls);
+            break;
+        }
+        const RefineStats rs = refine(h, f0, ro);
+        check_mesh(h, "fit: after adaptive refinement");
+        ls.refineMarked = rs.marked;
+        ls.refineBlocked = rs.blockedByMinEdge;
+        ls.trianglesOut = h.mesh().triangleCount();
+        ls.verticesOut = h.mesh().vertexCount();
+        ls.seconds = seconds_since(t0);
+        stats.adaptiveRoundsDone = k + 1;
+        say(o, level_line(ls, L, h, "adaptive round"));
+        stats.perLevel.push_back(ls);
+    }
+    if (o.adaptiveRounds == 0) stats.stopReason = "no adaptive rounds requested";
+    if (stats.perLevel.back().refineMarked == 0 && !stats.perLevel.back().uniform &&
+        stats.stopReason == "adaptive round limit reached")
+        stats.stopReason = "no triangle exceeds epsilon";
+
+    // Final fit at level 0: relaxation rounds ending with a projection of every vertex onto S^0.
+    const auto t0 = Clock::now();
+    LevelStats fin;
+    fin.level = 0;
+    fin.voxelSize = f0.voxelSize;
+    fin.trianglesIn = h.mesh().triangleCount();
+    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin);
+    fin.trianglesOut = fin.trianglesIn;
+    fin.verticesOut = h.mesh().vertexCount();
+    fin.seconds = seconds_since(t0);
+    stats.projectionFailures = last.failed;
+    stats.secondsFinal = fin.seconds;
+    say(o, level_line(fin, L, h, "final projection onto S^0"));
+    stats.perLevel.push_back(fin);
+}
+
+void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorld, FitStats& stats)
+{
+    const Mesh& m = h.mesh();
+    const double h0 = f0.voxelSize;
+    const SurfaceError e = surface_error(m, f0, epsilonWorld);
+    stats.error.samples = e.samples;
+    stats.error.meanWorld = e.mean;
+    stats.error.maxWorld = e.max;
+    stats.error.meanVoxels = e.mean / h0;
+    stats.error.maxVoxels = e.max / h0;
+    stats.error.trianglesAboveEpsilon = e.trianglesAbove;
+    {
+        const LevelField::Sampler smp(f0);
+        double mx = 0.0;
+        for (const Vec3& p : m.points) mx = std::max(mx, std::abs(first_order_distance(smp, p)));
+        stats.error.vertexMaxVoxels = mx / h0;
+    }
+    stats.vertices = m.vertexCount();
+    stats.triangles = m.triangleCount();
+    stats.maxRefinementLevel = h.maxLevel();
+    size_t green = 0;
+    for (size_t t = 0; t < m.triangleCount(); ++t) green += h.isGreen(int(t)) ? 1 : 0;
+    stats.greenTriangles = green;
+    const MeshTopology topo = mesh_topology(m);
+    stats.components = topo.components;
+    stats.genus = topo.genus;
+    // Shape quality: valences and angles.
+    std::vector<int> valence(m.vertexCount(), 0);
+    double minAngle = 180.0, sumMin = 0.0;
+    for (const Tri& t : m.triangles) {
+        double mn = 180.0;
+        for (int i = 0; i < 3; ++i) {
+            ++valence[t[i]];
+            const Vec3 a = m.points[t[(i + 1) % 3]] - m.points[t[i]];
+            const Vec3 b = m.points[t[(i + 2) % 3]] - m.points[t[i]];
+            const double la = a.length(), lb = b.length();
+            const double c = (la > 0 && lb > 0) ? std::max(-1.0, std::min(1.0, a.dot(b) / (la * lb))) : 1.0;
+            mn = std::min(mn, std::acos(c) * 180.0 / 3.14159265358979323846);
+        }
+        minAngle = std::min(minAngle, mn);
+        sumMin += mn;
+    }
+    size_t six = 0;
+    for (int v : valence) six += v == 6 ? 1 : 0; // closed mesh: triangles at a vertex == its valence
+    stats.valence6 = m.vertexCount() ? double(six) / double(m.vertexCount()) : 0.0;
+    stats.minAngleMin = m.triangleCount() ? minAngle : 0.0;
+    stats.minAngleMean = m.triangleCount() ? sumMin / double(m.triangleCount()) : 0.0;
+}
+
+} // namespace vdb_isofit

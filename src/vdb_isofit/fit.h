@@ -1,0 +1,136 @@
+#pragma once
+/// @file fit.h
+/// The hierarchical fitting schedule (paper section 4) and extract(), the whole pipeline:
+///
+///   Volume -> pyramid phi^0..phi^L -> distances d^0..d^L -> base mesh (MC on phi^L) -> decimate
+///          -> base-mesh improvement -> for l = L-1 .. 0 { project; rounds of (relax, project); refine }
+///          -> adaptive rounds at level 0 until no triangle exceeds epsilon (or a limit)
+///          -> final projection, so that every vertex lies on S^0.
+///
+/// Refinement at the coarse levels (l >= 1) is one uniform red step per level by default (the paper's
+/// Fig. 1: "in both steps a uniform subdivision step was performed"); at level 0 it is adaptive (|d^0| >
+/// epsilon at a face sample), balanced red-green. With L = 3 that is the paper's "three refinement steps".
+/// Units: epsilon in world units or voxels of level 0 (FitOptions says which); every other length in voxels
+/// of the level named in its comment.
+/// Deterministic: every stage is (see project.h, relax.h, refine.h, hierarchy.h), so the output is the same
+/// for any thread count.
+
+#include "vdb_isofit/field.h"
+#include "vdb_isofit/hierarchy.h"
+#include "vdb_isofit/mesh.h"
+#include "vdb_isofit/project.h"
+#include "vdb_isofit/refine.h"
+#include "vdb_isofit/relax.h"
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace vdb_isofit {
+
+struct Volume;
+
+/// Counts and tolerances of the level schedule.
+struct FitOptions
+{
+    double epsilon = 0.0;         ///< refinement tolerance on |d^0|, world units; 0 = use epsilonVoxels; >= 0
+    double epsilonVoxels = 0.2;   ///< refinement tolerance, voxels of level 0, used when epsilon == 0; > 0
+    double coarseEpsilonScale = 1.0; ///< adaptive coarse levels: epsilon_l = scale * 2^l * epsilon, > 0
+    bool uniformCoarseLevels = true; ///< levels l >= 1 refine uniformly (paper Fig. 1); false: adaptively
+    int roundsPerLevel = 3;       ///< (relax, project) rounds after the first projection at each level, >= 0
+    int adaptiveRounds = 3;       ///< extra adaptive refinement rounds at level 0 after its first pass, >= 0
+    int roundsAfterRefine = 2;    ///< (relax, project) rounds after each level-0 adaptive pass, >= 0
+    double minEdgeVoxels = 0.5;   ///< never refine to edges shorter than this, voxels of level 0, >= 0
+    size_t maxTriangles = 20000000; ///< stop refining before the leaf mesh would exceed this, >= 1
+    ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
+    RelaxOptions relaxation;      ///< see relax.h
+    /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
+    std::function<void(const std::string&)> progress;
+};
+
+/// What happened at one level of the schedule.
+struct LevelStats
+{
+    int level = 0;
+    double voxelSize = 0.0;       ///< world units
+    size_t trianglesIn = 0;       ///< leaf triangles when the level started
+    size_t trianglesOut = 0;      ///< leaf triangles after its refinement pass
+    size_t verticesOut = 0;
+    int rounds = 0;               ///< (relax, project) rounds done
+    size_t projectionFailures = 0;///< vertices whose projection failed in the level's last projection
+    double meanMove = 0.0;        ///< mean vertex move of the level's first projection, world units
+    double maxMove = 0.0;
+    bool uniform = false;         ///< refinement pass was a uniform step
+    size_t refineMarked = 0;      ///< triangles asked to split (adaptive) or all (uniform)
+    size_t refineBlocked = 0;     ///< above epsilon but at the minimum edge length
+    double seconds = 0.0;
+};
+
+/// Error of the output against S^0 (face samples, refine.h::face_sample_weights()).
+struct ErrorStats
+{
+    size_t samples = 0;
+    double meanWorld = 0.0, maxWorld = 0.0;    ///< |d^0|, world units
+    double meanVoxels = 0.0, maxVoxels = 0.0;  ///< |d^0| in voxels of level 0
+    size_t trianglesAboveEpsilon = 0;
+    double vertexMaxVoxels = 0.0;  ///< max first-order distance phi/|grad phi| of a vertex to S^0, voxels
+};
+
+/// Everything measured by extract() (and written by stats.h as JSON).
+struct FitStats
+{
+    // input and pyramid
+    std::string input;                 ///< file path (empty for in-memory volumes)
+    std::string grid;
+    std::string kind;                  ///< "fog" or "level set"
+    double iso = 0.0;                  ///< input units
+    int levels = 0;                    ///< L + 1
+    std::string levelReason;           ///< why that many (pyramid.h)
+    std::vector<double> voxelSize;     ///< per level, world units
+    std::vector<size_t> activeVoxels;  ///< per level
+    // base mesh
+    size_t baseTrianglesRaw = 0;       ///< MC triangles on the coarsest level (after manifold repair)
+    size_t baseTrianglesDecimated = 0; ///< after the two-pass decimation
+    size_t baseTriangles = 0;          ///< after base-mesh improvement (= the hierarchy's base)
+    size_t baseVertices = 0;
+    double decimationReduction = 0.0;  ///< 1 - decimated/raw
+    // schedule
+    double epsilonWorld = 0.0;
+    double epsilonVoxels = 0.0;        ///< voxels of level 0
+    std::vector<LevelStats> perLevel;  ///< in processing order (L-1 .. 0, then adaptive rounds at 0)
+    int adaptiveRoundsDone = 0;
+    std::string stopReason;            ///< why the adaptive rounds stopped
+    size_t projectionFailures = 0;     ///< vertices whose final projection onto S^0 failed
+    // output
+    size_t vertices = 0, triangles = 0;
+    int maxRefinementLevel = 0;        ///< deepest red level of the hierarchy
+    size_t greenTriangles = 0;
+    int components = 0, genus = 0;
+    double valence6 = 0.0;             ///< share of vertices with valence 6
+    double minAngleMin = 0.0;          ///< degrees
+    double minAngleMean = 0.0;         ///< degrees
+    ErrorStats error;
+    // seconds per stage
+    double secondsRead = 0.0, secondsPrepare = 0.0, secondsPyramid = 0.0, secondsDistance = 0.0;
+    double secondsBaseMesh = 0.0, secondsDecimate = 0.0, secondsImprove = 0.0, secondsFit = 0.0;
+    double secondsFinal = 0.0, secondsTotal = 0.0;
+    std::vector<std::string> warnings;
+};
+
+/// Run the schedule on `hierarchy` (its mesh starts near S^L of levels.back()); levels[l] is level l.
+/// With a single level, it fits at level 0 only (projection, rounds, adaptive refinement).
+/// Fills stats.perLevel, adaptiveRoundsDone, stopReason, projectionFailures, epsilon*.
+/// Throws OptionError on bad options, InternalError if a mutation breaks the mesh.
+void fit_hierarchy(Hierarchy& hierarchy, const std::vector<LevelField>& levels, const FitOptions& options,
+                   FitStats& stats);
+
+/// Measure the output against level 0 (error, quality and topology fields of `stats`).
+void measure_output(const Hierarchy& hierarchy, const LevelField& level0, double epsilonWorld, FitStats& stats);
+
+/// Check FitOptions; throws OptionError naming the field.
+void check_options(const FitOptions& options);
+
+/// epsilon in world units from FitOptions and the level-0 voxel size.
+double epsilon_world(const FitOptions& options, double h0);
+
+} // namespace vdb_isofit

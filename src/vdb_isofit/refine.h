@@ -1,0 +1,67 @@
+#pragma once
+/// @file refine.h
+/// Adaptive refinement of the leaf mesh of a Hierarchy (paper section 4.3).
+///
+/// Every leaf triangle T = [u, v, w] is sampled at fixed barycentric points (face_sample_weights(): the three
+/// edge midpoints, the centroid and the three points (4,1,1)/6 between centroid and corners; the corners are
+/// not sampled because projection already put them on S^l). T is marked when |d^l| > epsilon at any sample,
+/// unless its mean edge length is below 2 * minEdge (its children would have edges shorter than minEdge;
+/// the paper's point that there is no detail below the voxel). Marking is parallel; then Hierarchy::split()
+/// (serial, fixed order: balanced red-green) splits the marked triangles, and the new vertices - and only
+/// they - are projected onto S^l (project.h). Deterministic for any thread count.
+
+#include "vdb_isofit/field.h"
+#include "vdb_isofit/hierarchy.h"
+#include "vdb_isofit/mesh.h"
+#include "vdb_isofit/project.h"
+
+#include <array>
+#include <cstddef>
+#include <vector>
+
+namespace vdb_isofit {
+
+struct RefineOptions
+{
+    double epsilon = 0.0;   ///< tolerance on |d^l| at face samples, world units, > 0 (unless uniform)
+    double minEdge = 0.0;   ///< world units, >= 0: a triangle with mean edge < 2*minEdge is never split
+    bool uniform = false;   ///< split every leaf red (one uniform step; ignores epsilon and minEdge)
+    ProjectOptions projection; ///< how the new vertices are projected
+};
+
+struct RefineStats
+{
+    size_t leafTriangles = 0;     ///< leaf triangles before the pass
+    size_t marked = 0;            ///< triangles whose error exceeded epsilon and that were asked to split
+    size_t blockedByMinEdge = 0;  ///< triangles above epsilon left alone because they are already small
+    double maxSampleError = 0.0;  ///< max |d^l| at the face samples before the pass, world units
+    SplitStats split;             ///< what Hierarchy::split did
+    size_t trianglesAfter = 0;    ///< leaf triangles after the pass
+    ProjectStats projection;      ///< projection of the new vertices
+};
+
+/// Barycentric weights of the face samples used by refinement and by the error measurement.
+const std::vector<std::array<double, 3>>& face_sample_weights();
+
+/// Mark leaf triangles of `mesh` for refinement (see the file comment); returns their indices ascending.
+/// Fills the marking fields of `stats` when given. Parallel, deterministic. Cost O(triangles * 7 samples).
+std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, const RefineOptions& options,
+                                     RefineStats* stats = nullptr);
+
+/// One refinement pass on the hierarchy against level `field`: mark, split, project new vertices.
+/// Throws OptionError on bad options.
+RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOptions& options);
+
+/// Error of a mesh against S^l: |d^l| at the face samples of every triangle.
+struct SurfaceError
+{
+    size_t samples = 0;
+    double mean = 0.0;          ///< world units
+    double max = 0.0;           ///< world units
+    size_t trianglesAbove = 0;  ///< triangles with a sample above the threshold passed in
+};
+/// Measure |d^l| at face samples (face_sample_weights()). Parallel, deterministic (per-triangle values
+/// reduced serially). `threshold` (world units) counts triangles above it; <= 0 counts none.
+SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold = 0.0);
+
+} // namespace vdb_isofit
