@@ -7,3 +7,14 @@ target_compile_options(mc_reference PRIVATE -Wall -Wextra -Wpedantic)
 add_executable(mesh_compare mesh_compare.cpp)
 target_link_libraries(mesh_compare PRIVATE vdb_isofit)
 target_compile_options(mesh_compare PRIVATE -Wall -Wextra -Wpedantic)
+
+# bench-smoke: the driver on the smallest case, checking that every metric was produced (never speed).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME bench-smoke
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_bench.py --smoke --check --no-fetch
+            --build ${CMAKE_BINARY_DIR} --out ${CMAKE_CURRENT_BINARY_DIR}/smoke)
+  set_tests_properties(bench-smoke PROPERTIES LABELS bench-smoke TIMEOUT 900)
+else()
+  message(WARNING "python3 not found: the bench-smoke test is not registered")
+endif()
