@@ -1,0 +1,278 @@
+/// @file volume.cpp
+/// Reading, checking and normalizing the input grid (see volume.h for the conventions).
+
+#include "vdb_isofit/volume.h"
+
+#include "vdb_isofit/errors.h"
+
+#include <openvdb/io/File.h>
+#include <openvdb/tools/Count.h>
+#include <openvdb/tools/GridTransformer.h>
+#include <openvdb/tools/Interpolation.h>
+#include <openvdb/tools/SignedFloodFill.h>
+#include <openvdb/tools/ValueTransformer.h>
+
+#include <tbb/tick_count.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace vdb_isofit {
+
+namespace {
+
+std::string quote(const std::string& s) { return "'" + s + "'"; }
+
+std::string fmt(double v)
+{
+    std::ostringstream os;
+    os.precision(6);
+    os << v;
+    return os.str();
+}
+
+std::string join(const std::vector<std::string>& v)
+{
+    std::string out;
+    for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + v[i];
+    return out.empty() ? "none" : out;
+}
+
+bool is_scalar_supported(const openvdb::GridBase& g)
+{
+    return g.isType<openvdb::FloatGrid>() || g.isType<openvdb::DoubleGrid>();
+}
+
+/// Check that the file exists and is readable before OpenVDB sees it, so the message can say which.
+void check_readable(const std::string& path)
+{
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (path.empty()) throw InputError("no input file given: pass the path of a .vdb file");
+    if (!fs::exists(path, ec))
+        throw InputError("cannot open " + quote(path) + ": no such file; check the path");
+    if (fs::is_directory(path, ec))
+        throw InputError("cannot read " + quote(path) + ": it is a directory; pass a .vdb file");
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw InputError("cannot read " + quote(path) + ": permission denied or unreadable; check its permissions");
+}
+
+/// Open a .vdb with delayed loading off (see volume.h: honest read timings, truncation caught here).
+void open_file(openvdb::io::File& file, const std::string& path)
+{
+    check_readable(path);
+    try {
+        file.open(/*delayLoad=*/false);
+    } catch (const std::exception& e) {
+        throw InputError(quote(path) + " is not a readable .vdb file (" + std::string(e.what()) +
+                         "); pass an OpenVDB .vdb file");
+    }
+}
+
+std::string describe(const openvdb::GridBase& g)
+{
+    return g.getName() + " [" + g.valueType() + "]";
+}
+
+/// phi = s (f - iso), in place, over every value (active and inactive, voxels and tiles) and background.
+void normalize(openvdb::FloatGrid& grid, double s, double iso)
+{
+    const float bg = grid.background();
+    openvdb::tools::foreach(grid.beginValueAll(), [s, iso](const openvdb::FloatGrid::ValueAllIter& it) {
+        it.setValue(float(s * (double(*it) - iso)));
+    });
+    grid.tree().root().setBackground(float(s * (double(bg) - iso)), /*updateChildNodes=*/false);
+}
+
+} // namespace
+
+std::vector<std::string> list_grids(const std::string& path)
+{
+    openvdb::io::File file(path);
+    open_file(file, path);
+    std::vector<std::string> names;
+    try {
+        auto grids = file.readAllGridMetadata();
+        for (const auto& g : *grids) names.push_back(describe(*g));
+    } catch (const std::exception& e) {
+        throw InputError(quote(path) + " is truncated or corrupt (" + std::string(e.what()) +
+                         "); re-export the file");
+    }
+    file.close();
+    return names;
+}
+
+Volume read_volume(const std::string& path, const VolumeOptions& options)
+{
+    const tbb::tick_count t0 = tbb::tick_count::now();
+    openvdb::io::File file(path);
+    open_file(file, path);
+
+    openvdb::GridBase::Ptr grid;
+    try {
+        auto metas = file.readAllGridMetadata();
+        std::vector<std::string> names;
+        for (const auto& g : *metas) names.push_back(describe(*g));
+        if (metas->empty()) throw InputError(quote(path) + " contains no grids; pass a .vdb file with a float grid");
+        std::string chosen;
+        if (!options.gridName.empty()) {
+            openvdb::GridBase::Ptr meta;
+            for (const auto& g : *metas)
+                if (g->getName() == options.gridName) { meta = g; break; }
+            if (!meta)
+                throw InputError("no grid named " + quote(options.gridName) + " in " + quote(path) +
+                                 "; grids: " + join(names) + " (choose one with --grid)");
+            if (!is_scalar_supported(*meta))
+                throw InputError("grid " + quote(options.gridName) + " holds " + meta->valueType() +
+                                 " values, not float or double scalars; choose a scalar grid with --grid (grids: " +
+                                 join(names) + ")");
+            chosen = options.gridName;
+        } else {
+            for (const auto& g : *metas)
+                if (is_scalar_supported(*g)) { chosen = g->getName(); break; }
+            if (chosen.empty())
+                throw InputError(quote(path) + " has no float or double scalar grid (grids: " + join(names) +
+                                 "); convert the volume to a float grid");
+        }
+        grid = file.readGrid(chosen);
+    } catch (const InputError&) {
+        throw;
+    } catch (const std::exception& e) {
+        throw InputError(quote(path) + " is truncated or corrupt (" + std::string(e.what()) +
+                         "); re-export or re-download the file");
+    }
+    file.close();
+    const double secondsRead = (tbb::tick_count::now() - t0).seconds();
+
+    Volume v = make_volume(grid, options);
+    v.path = path;
+    v.secondsRead = secondsRead;
+    return v;
+}
+
+Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& options)
+{
+    const tbb::tick_count t0 = tbb::tick_count::now();
+    if (!input) throw InputError("no grid given (null pointer)");
+    if (!(options.anisotropyTolerance >= 0.0))
+        throw OptionError("anisotropy tolerance must be >= 0");
+    if (options.iso && !std::isfinite(*options.iso))
+        throw OptionError("the iso-value must be a finite number; pass e.g. --iso 500");
+
+    Volume v;
+    v.gridName = input->getName();
+    v.inputClass = input->getGridClass();
+    const std::string name = quote(v.gridName.empty() ? std::string("(unnamed)") : v.gridName);
+
+    if (!is_scalar_supported(*input))
+        throw InputError("grid " + name + " holds " + input->valueType() +
+                         " values, not float or double scalars; choose a scalar grid with --grid");
+    v.inputValueType = input->valueType();
+    if (input->activeVoxelCount() == 0)
+        throw InputError("grid " + name + " is empty (no active voxels); choose a grid with data with --grid");
+
+    const openvdb::math::Transform& xform = input->constTransform();
+    if (!xform.isLinear())
+        throw InputError("grid " + name + " has a non-linear (" + xform.mapType() +
+                         ") transform; resample it to a linear transform first (e.g. with vdb_tool or Houdini)");
+
+    // One float copy of the input: phi is built in place on it.
+    openvdb::FloatGrid::Ptr phi;
+    if (auto fg = openvdb::GridBase::constGrid<openvdb::FloatGrid>(input)) {
+        phi = fg->deepCopy();
+    } else {
+        auto dg = openvdb::GridBase::constGrid<openvdb::DoubleGrid>(input);
+        auto tree = std::make_shared<openvdb::FloatTree>(dg->tree());  // value-converting copy
+        phi = openvdb::FloatGrid::create(tree);
+        phi->setTransform(dg->transform().copy());
+        phi->insertMeta(*dg);
+        v.warnings.push_back("grid " + name + " holds doubles; converted to float");
+    }
+    phi->setName(v.gridName);
+
+    // Decide "inside" once.
+    VolumeKind kind = options.kind;
+    if (kind == VolumeKind::Auto)
+        kind = v.inputClass == openvdb::GRID_LEVEL_SET ? VolumeKind::LevelSet : VolumeKind::Fog;
+    v.kind = kind;
+    v.sign = kind == VolumeKind::LevelSet ? 1.0 : -1.0;
+
+    const auto mm = openvdb::tools::minMax(phi->tree());
+    const double bg = phi->background();
+    const double lo = std::min<double>(mm.min(), bg), hi = std::max<double>(mm.max(), bg);
+    if (options.iso) {
+        v.iso = *options.iso;
+    } else if (kind == VolumeKind::LevelSet) {
+        v.iso = 0.0;
+    } else {
+        v.iso = 0.5 * (lo + hi);
+        v.isoDefaulted = true;
+        v.warnings.push_back("no iso-value given: using " + fmt(v.iso) + ", the midpoint of the value range [" +
+                             fmt(lo) + ", " + fmt(hi) + "]; pass --iso V for the material's threshold");
+    }
+
+    // Is there a surface? The background must be outside and some value inside.
+    const char* materialSide = kind == VolumeKind::LevelSet ? "below" : "above";
+    const double phiBg = v.sign * (bg - v.iso);
+    const double phiActiveMin = std::min(v.sign * (mm.min() - v.iso), v.sign * (mm.max() - v.iso));
+    if (!(phiBg > 0.0))
+        throw NoSurfaceError("iso-value " + fmt(v.iso) + " puts the background (" + fmt(bg) +
+                             ") inside the material, so the surface is not closed; pass an --iso with the "
+                             "background " + (kind == VolumeKind::LevelSet ? "above" : "below") + " it");
+    if (!(phiActiveMin < 0.0))
+        throw NoSurfaceError("iso-value " + fmt(v.iso) + " is crossed by no voxel of grid " + name +
+                             " (no value " + materialSide + " it; values range over [" + fmt(lo) + ", " +
+                             fmt(hi) + "]); pass an --iso inside that range");
+
+    normalize(*phi, v.sign, v.iso);
+    phi->setGridClass(kind == VolumeKind::LevelSet ? openvdb::GRID_LEVEL_SET : openvdb::GRID_UNKNOWN);
+
+    // Cubic voxels.
+    const openvdb::Vec3d vs = xform.voxelSize();
+    v.inputVoxelSize = vs;
+    const double hmin = std::min({vs[0], vs[1], vs[2]}), hmax = std::max({vs[0], vs[1], vs[2]});
+    const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale();
+    if (!cubic) {
+        if (!options.resampleAnisotropic)
+            throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
+                             fmt(vs[2]) + "); enable resampling or resample the grid to cubic voxels");
+        auto target = openvdb::math::Transform::createLinearTransform(hmin);
+        target->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
+        auto out = openvdb::FloatGrid::create(phi->background());
+        out->setTransform(target);
+        out->setName(phi->getName());
+        out->setGridClass(phi->getGridClass());
+        if (kind == VolumeKind::LevelSet) {
+            // Resample the values (trilinear), then restore the inside sign of inactive voxels by flood
+            // fill; resampleToMatch would instead rebuild the level set through a mesh.
+            openvdb::util::NullInterrupter interrupter;
+            openvdb::tools::doResampleToMatch<openvdb::tools::BoxSampler>(*phi, *out, interrupter);
+        } else {
+            openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*phi, *out);
+        }
+        phi = out;
+        v.resampled = true;
+        v.warnings.push_back("anisotropic voxels " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+                             " resampled (trilinear) to cubic voxels of " + fmt(hmin));
+        if (phi->activeVoxelCount() == 0)
+            throw InputError("grid " + name + " became empty when resampled to cubic voxels; "
+                             "it is thinner than one voxel of " + fmt(hmin));
+    }
+    v.voxelSize = phi->voxelSize()[0];
+
+    const auto pm = openvdb::tools::minMax(phi->tree());
+    v.phiMin = std::min(pm.min(), phi->background());
+    v.phiMax = std::max(pm.max(), phi->background());
+    if (!(v.phiMin < 0.0f))
+        throw NoSurfaceError("iso-value " + fmt(v.iso) + " is crossed by no voxel of grid " + name +
+                             " after resampling; pass an --iso further inside the value range");
+    v.activeVoxels = phi->activeVoxelCount();
+    v.phi = phi;
+    v.secondsPrepare = (tbb::tick_count::now() - t0).seconds();
+    return v;
+}
+
+} // namespace vdb_isofit
