@@ -29,7 +29,7 @@ const char* kUsage =
     "  --allow-oblique  read a rotated NIfTI/INR by dropping its rotation (default: refuse)\n"
     "  --quiet  print nothing on success\n"
     "examples:\n"
-    "  vdb_isofit_convert ch2bet.nii.gz brain.vdb --iso 60\n"
+    "  vdb_isofit_convert ch2bet.nii.gz brain.vdb --iso 16\n"
     "  vdb_isofit_convert skull_2.9.inr skull.vdb --iso 2.9 && vdb_isofit skull.vdb -o skull.ply\n";
 
 struct UsageError : std::runtime_error

@@ -253,7 +253,8 @@ int main(int argc, char* argv[])
                     v = solid_density(sd, blur);
                 }
                 if (noise > 0) v += noise * gaussian_noise(c, seed);
-                it.setValue(float(v));
+                // Integer values, as a CT scanner stores them (int16 HU): also lets the file compress.
+                it.setValue(float(std::round(v)));
             }
         });
 
