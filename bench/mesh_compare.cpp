@@ -5,8 +5,9 @@
 // Surface distance, two-sided: sample points on each mesh — its vertices and points inside its faces —
 // and measure the exact distance from each sample to the other mesh's surface (point-triangle distance,
 // nearest triangle found with a bounding-volume hierarchy). Face samples: each triangle is split into k^2
-// congruent sub-triangles, k = ceil(longest edge / H) (1..K, K = 8), and their centroids are the samples,
-// so no two face samples are more than about a voxel apart. Means and RMS are area-weighted (a face sample
+// congruent sub-triangles, k = ceil(longest edge / (1.5 H)) (1..K, K = 8), and their centroids are the
+// samples, so samples are at most about 1.5 voxels apart (a marching-cubes triangle gets its centroid).
+// Means and RMS are area-weighted (a face sample
 // carries area/k^2, a vertex a third of its triangles' area), so meshes of very different triangle counts
 // are compared on the same footing; max is over all samples. Each is reported in world units, in voxels
 // (H) and in % of the reference's bounding-box diagonal (the paper's error column), per direction and
@@ -215,7 +216,7 @@ Samples make_samples(const Mesh& m, double h, int maxK)
     for (const auto& t : m.triangles) {
         const Vec3 &A = m.points[t[0]], &B = m.points[t[1]], &C = m.points[t[2]];
         const double longest = std::max({(B - A).length(), (C - B).length(), (A - C).length()});
-        const int k = std::clamp(int(std::ceil(longest / h)), 1, maxK);
+        const int k = std::clamp(int(std::ceil(longest / (1.5 * h))), 1, maxK);
         const double w = tri_area(m, t) / double(k * k);
         // Centroids of the k^2 sub-triangles of the regular subdivision, in barycentric steps of 1/k.
         for (int i = 0; i < k; ++i)
