@@ -18,3 +18,7 @@ if(Python3_Interpreter_FOUND)
 else()
   message(WARNING "python3 not found: the bench-smoke test is not registered")
 endif()
+
+# The comparison tool's distance machinery against closed forms and brute force.
+add_test(NAME bench-mesh-compare-selftest COMMAND mesh_compare --self-test)
+set_tests_properties(bench-mesh-compare-selftest PROPERTIES LABELS bench-smoke)

@@ -7,16 +7,16 @@
 // nearest triangle found with a bounding-volume hierarchy). Face samples: each triangle is split into k^2
 // congruent sub-triangles, k = ceil(longest edge / (1.5 H)) (1..K, K = 8), and their centroids are the
 // samples, so samples are at most about 1.5 voxels apart (a marching-cubes triangle gets its centroid).
-// Means and RMS are area-weighted (a face sample
-// carries area/k^2, a vertex a third of its triangles' area), so meshes of very different triangle counts
-// are compared on the same footing; max is over all samples. Each is reported in world units, in voxels
+// Means and RMS are area-weighted over the face samples (each carries area/k^2: a midpoint rule), so meshes
+// of very different triangle counts are compared on the same footing; max is over all samples, vertices
+// included. Each is reported in world units, in voxels
 // (H) and in % of the reference's bounding-box diagonal (the paper's error column), per direction and
 // for both directions together ("symmetric": the mean over both sample sets, the max of both).
 //
 // Per mesh: vertices, triangles, minimum angle per triangle (mean; share below 10, 20, 30 degrees), share
 // of vertices of valence 6, closed / manifold / oriented (validate()), components, Euler characteristic,
 // genus (mesh_topology()), components above 0.1% of the surface area and their total genus, area, volume.
-// H defaults to the reference's mean edge length / 1.0 when not given (give the volume's voxel size).
+// H defaults to the reference's mean edge length when not given (give the volume's voxel size).
 // Exit status 0; 2 usage; 1 other errors.
 #include "vdb_isofit/mesh.h"
 #include "vdb_isofit/mesh_io.h"
@@ -198,19 +198,16 @@ double tri_area(const Mesh& m, const vdb_isofit::Tri& t)
 Samples make_samples(const Mesh& m, double h, int maxK)
 {
     Samples s;
-    std::vector<double> vertexArea(m.points.size(), 0.0);
     std::vector<char> used(m.points.size(), 0);
-    for (const auto& t : m.triangles) {
-        const double a = tri_area(m, t);
-        for (int k = 0; k < 3; ++k) {
-            vertexArea[t[k]] += a / 3.0;
-            used[t[k]] = 1;
-        }
-    }
+    for (const auto& t : m.triangles)
+        for (int k = 0; k < 3; ++k) used[t[k]] = 1;
+    // Vertices count for the max only (weight 0): as quadrature points they would put a third of a large
+    // triangle's area on its corners, where a fitted mesh is most exact or least (the face samples alone
+    // are a midpoint rule over the surface).
     for (size_t v = 0; v < m.points.size(); ++v)
         if (used[v]) {
             s.points.push_back(m.points[v]);
-            s.weights.push_back(vertexArea[v]);
+            s.weights.push_back(0.0);
         }
     s.vertexSamples = s.points.size();
     for (const auto& t : m.triangles) {
@@ -418,12 +415,94 @@ void write_distance(std::ostream& o, const DistanceStats& d, double h, double di
       << ", \"max_pct_diag\": " << 100.0 * d.max / diag << "}";
 }
 
+/// A closed cube of side 2*half centred at the origin, 12 triangles wound outward.
+Mesh cube(double half)
+{
+    Mesh m;
+    for (int i = 0; i < 8; ++i) m.points.emplace_back(i & 1 ? half : -half, i & 2 ? half : -half, i & 4 ? half : -half);
+    const int q[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+    for (const auto& f : q) {
+        m.triangles.push_back({f[0], f[1], f[2]});
+        m.triangles.push_back({f[0], f[2], f[3]});
+    }
+    return m;
+}
+
+/// Checks of the distance machinery against closed forms and brute force. Returns the number of failures.
+int self_test()
+{
+    int failures = 0;
+    auto expect = [&](bool ok, const std::string& what) {
+        if (!ok) {
+            ++failures;
+            std::cerr << "mesh_compare self-test FAILED: " << what << "\n";
+        }
+    };
+    // Point-triangle distance by regions of the triangle (0,0,0), (1,0,0), (0,1,0).
+    const Vec3 a(0, 0, 0), b(1, 0, 0), c(0, 1, 0);
+    auto d = [&](const Vec3& p) { return (closest_on_triangle(p, a, b, c) - p).length(); };
+    expect(std::abs(d(Vec3(0.2, 0.2, 0.5)) - 0.5) < 1e-12, "face region");
+    expect(std::abs(d(Vec3(-1, -1, 0)) - std::sqrt(2.0)) < 1e-12, "vertex region a");
+    expect(std::abs(d(Vec3(2, 0, 1)) - std::sqrt(2.0)) < 1e-12, "vertex region b");
+    expect(std::abs(d(Vec3(0.5, -2, 0)) - 2.0) < 1e-12, "edge region ab");
+    expect(std::abs(d(Vec3(1, 1, 0)) - std::sqrt(0.5)) < 1e-12, "edge region bc");
+    // BVH nearest distance equals brute force on a mesh with many triangles (a subdivided cube, jittered).
+    Mesh m = cube(1.0);
+    for (int round = 0; round < 3; ++round) { // 1-to-4 splits: 12 -> 768 triangles
+        Mesh n;
+        n.points = m.points;
+        for (const auto& t : m.triangles) {
+            const int base = int(n.points.size());
+            for (int k = 0; k < 3; ++k) n.points.push_back(0.5 * (m.points[t[k]] + m.points[t[(k + 1) % 3]]));
+            const int ab = base, bc = base + 1, ca = base + 2;
+            n.triangles.push_back({t[0], ab, ca});
+            n.triangles.push_back({ab, t[1], bc});
+            n.triangles.push_back({ca, bc, t[2]});
+            n.triangles.push_back({ab, bc, ca});
+        }
+        m = n;
+    }
+    uint64_t state = 12345;
+    auto rnd = [&]() {
+        state = state * 6364136223846793005ull + 1442695040888963407ull;
+        return double(state >> 11) / 9007199254740992.0;
+    };
+    for (auto& p : m.points) p += Vec3(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * 0.05;
+    const TriangleBvh bvh(m);
+    double worst = 0.0;
+    for (int i = 0; i < 2000; ++i) {
+        const Vec3 p(6 * rnd() - 3, 6 * rnd() - 3, 6 * rnd() - 3);
+        double brute = std::numeric_limits<double>::infinity();
+        for (const auto& t : m.triangles)
+            brute = std::min(brute, (closest_on_triangle(p, m.points[t[0]], m.points[t[1]], m.points[t[2]]) - p).length());
+        worst = std::max(worst, std::abs(bvh.distance(p) - brute));
+    }
+    expect(worst < 1e-12, "BVH distance equals brute force (worst difference " + std::to_string(worst) + ")");
+    // Two concentric cubes, half sides 1 and 1.1: samples of the outer cube are 0.1 from the inner one on
+    // faces, up to 0.1*sqrt(3) at the corners; samples of the inner one are exactly 0.1 away.
+    const Mesh inner = cube(1.0), outer = cube(1.1);
+    const TriangleBvh innerBvh(inner), outerBvh(outer);
+    const DistanceStats out2in = distances(make_samples(outer, 0.1, 8), innerBvh);
+    const DistanceStats in2out = distances(make_samples(inner, 0.1, 8), outerBvh);
+    expect(std::abs(out2in.max - 0.1 * std::sqrt(3.0)) < 1e-12, "outer cube max distance is the corner's");
+    expect(out2in.mean > 0.1 - 1e-12 && out2in.mean < 0.11, "outer cube mean distance about 0.1");
+    expect(std::abs(in2out.max - 0.1) < 1e-12 && std::abs(in2out.mean - 0.1) < 1e-12, "inner cube distance 0.1");
+    // Metrics of the cube: closed, manifold, genus 0, one component, minimum angles 45 degrees.
+    const MeshMetrics cm = mesh_metrics(inner);
+    expect(cm.closed && cm.manifold && cm.components == 1 && cm.genus == 0, "cube topology");
+    expect(std::abs(cm.minAngleMean - 45.0) < 1e-9 && cm.below30 == 0.0, "cube minimum angles 45 degrees");
+    expect(std::abs(cm.area - 24.0) < 1e-9 && std::abs(cm.volume - 8.0) < 1e-9, "cube area and volume");
+    if (failures == 0) std::cout << "mesh_compare self-test passed\n";
+    return failures;
+}
+
 struct UsageError : std::runtime_error
 {
     using std::runtime_error::runtime_error;
 };
 
-const char* kUsage = "usage: mesh_compare MESH REFERENCE [--voxel H] [--json OUT.json] [--max-subdivision K]\n";
+const char* kUsage = "usage: mesh_compare MESH REFERENCE [--voxel H] [--json OUT.json] [--max-subdivision K]\n"
+                     "       mesh_compare --self-test\n";
 
 } // namespace
 
@@ -442,6 +521,8 @@ int main(int argc, char* argv[])
             if (arg == "-h" || arg == "--help") {
                 std::cout << kUsage;
                 return 0;
+            } else if (arg == "--self-test") {
+                return self_test() == 0 ? 0 : 1;
             } else if (arg == "--voxel") {
                 h = std::atof(next().c_str());
                 if (!(h > 0)) throw UsageError("--voxel needs a positive number");

@@ -498,7 +498,8 @@ def render(results, machine, command, lead_notes):
     L.append("Every tool runs as a separate whole process under GNU `time -v` (wall seconds and peak resident "
              "memory include loading the .vdb, meshing and writing the mesh). Error = two-sided distance "
              "between the mesh and the full-resolution marching-cubes reference, sampled on vertices and on "
-             "points inside faces (spacing at most 1.5 voxels), area-weighted mean, exact point-triangle "
+             "points inside faces (spacing at most 1.5 voxels); mean and RMS area-weighted over the face samples, "
+             "max over all samples; exact point-triangle "
              "distance; % is of the reference's bounding-box diagonal (the paper's error column).")
     L.append("")
     L.append("## Inputs")
