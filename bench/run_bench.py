@@ -49,6 +49,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 GNU_TIME = "/usr/bin/time"
+TIMEOUT_S = 1800  # per process; --timeout
 
 # name, how to make the input, iso (None: computed by the rule), whether it is a Table-1 case
 CASES = [
@@ -112,7 +113,15 @@ def run_timed(cmd, logdir, tag):
     full = [GNU_TIME, "-v", "-o", tfile] + cmd
     log(" ".join(cmd))
     with open(ofile, "w") as so, open(efile, "w") as se:
-        rc = subprocess.call(full, stdout=so, stderr=se)
+        # Own process group, so that a timeout ends the tool as well as GNU time.
+        proc = subprocess.Popen(full, stdout=so, stderr=se, start_new_session=True)
+        try:
+            rc = proc.wait(timeout=TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+            se.write("run_bench: killed after %d s (--timeout)\n" % TIMEOUT_S)
+            rc = -1
     res = parse_gnu_time(tfile)
     res["rc"] = rc
     res["ok"] = rc == 0
@@ -746,7 +755,9 @@ def main():
                                                  "with --smoke)")
     ap.add_argument("--no-fetch", action="store_true", help="do not run bench/fetch_data.sh")
     ap.add_argument("--adaptive-steps", type=int, default=5, help="bisection steps of the adaptivity search")
+    ap.add_argument("--timeout", type=int, default=TIMEOUT_S, help="seconds before a tool run is killed")
     args = ap.parse_args()
+    globals()["TIMEOUT_S"] = args.timeout
     if args.out is None:
         args.out = os.path.join(HERE, "out", "smoke" if args.smoke else "")
     names = [c["name"] for c in CASES]
