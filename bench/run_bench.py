@@ -164,12 +164,26 @@ def get(d, *keys, default=None):
     return d
 
 
-def fresh(target, *sources):
-    """target exists and is newer than every existing source."""
-    if not os.path.exists(target):
+def input_key(cmd, sources):
+    """What an input file depends on: the command and the text of the sources that make it."""
+    h = hashlib.sha256(json.dumps(cmd).encode())
+    for s in sources:
+        h.update(open(s, "rb").read() if os.path.exists(s) else b"?")
+    return h.hexdigest()
+
+
+def fresh(target, key):
+    """target exists and was made by the same command from the same sources (a sidecar .key file), so
+    inputs are not regenerated when a tool is merely relinked."""
+    try:
+        return os.path.exists(target) and open(target + ".key").read().strip() == key
+    except OSError:
         return False
-    t = os.path.getmtime(target)
-    return all(not os.path.exists(s) or os.path.getmtime(s) <= t for s in sources)
+
+
+def mark_fresh(target, key):
+    with open(target + ".key", "w") as f:
+        f.write(key + "\n")
 
 
 # ------------------------------------------------------------------------------------------ iso rule
@@ -255,10 +269,12 @@ class Bench:
         vdb = os.path.join(inputs, case["name"] + ".vdb")
         info = {"vdb": vdb}
         if "synth" in case:
-            if not fresh(vdb, self.bin["synth"]):
+            key = input_key(case["synth"], [os.path.join(ROOT, "tools", "vdb_isofit_synth.cpp")])
+            if not fresh(vdb, key):
                 rc, _, err = run_plain([self.bin["synth"]] + case["synth"] + [vdb, "--quiet"])
                 if rc != 0:
                     raise RuntimeError("vdb_isofit_synth failed: " + err.strip())
+                mark_fresh(vdb, key)
             info["iso"] = case["iso"]
             info["iso_rule"] = "fixed by the case (material 1000, air 0)"
             return info
@@ -278,10 +294,14 @@ class Bench:
         else:
             info["iso"] = case["iso"]
             info["iso_rule"] = "given with the data (file name skull_2.9)"
-        if not fresh(vdb, scan, self.bin["convert"]):
+        key = input_key([case["scan"], repr(info["iso"])],
+                        [scan] + [os.path.join(ROOT, p) for p in ("tools/vdb_isofit_convert.cpp",
+                                                                  "src/vdb_isofit/scan_io.cpp")])
+        if not fresh(vdb, key):
             rc, _, err = run_plain([self.bin["convert"], scan, vdb, "--iso", repr(info["iso"])])
             if rc != 0:
                 raise RuntimeError("vdb_isofit_convert failed: " + err.strip())
+            mark_fresh(vdb, key)
             info["convert_log"] = err.strip()
         return info
 
