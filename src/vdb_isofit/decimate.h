@@ -1,0 +1,157 @@
+#pragma once
+/// @file decimate.h
+/// Base mesh clean-up after marching cubes (paper section 3, Fig. 5) and, beyond the paper, a base mesh
+/// improvement (edge flips towards valence 6, tangential smoothing with a pull back onto the coarse
+/// iso-surface, optional split/collapse towards a target edge length).
+///
+/// decimate(): the paper's two-pass short-edge removal with threshold alpha * 2^L h:
+///   pass 1: every triangle whose three edges are all short is replaced by one vertex at its barycentre;
+///   pass 2: the remaining short edges collapse to their midpoints, shortest first.
+/// A collapse that would break the closed oriented 2-manifold (link condition, valence < 3, duplicate
+/// triangles), create a degenerate triangle, or turn a triangle's normal by more than
+/// maxNormalChangeDegrees is skipped (rolled back) and counted. The order is fixed (sorted by length, ties
+/// by vertex index), so the result does not depend on the thread count (the stage is serial: base meshes
+/// are small, O(triangles log triangles)).
+///
+/// Every stage here takes and returns a closed, manifold, consistently oriented mesh (see mesh.h).
+
+#include "vdb_isofit/mesh.h"
+
+#include <openvdb/openvdb.h>
+
+#include <cstddef>
+#include <utility>
+#include <vector>
+
+namespace vdb_isofit {
+
+/// Options of decimate(). Lengths are in voxels of the level the base mesh came from (voxelSize).
+struct DecimateOptions
+{
+    double alpha = 0.5;                  ///< short-edge threshold in voxels of that level (paper: 0.5); > 0
+    double voxelSize = 1.0;              ///< 2^L h, world units, of the level the base mesh came from; > 0
+    double maxNormalChangeDegrees = 60.0; ///< a collapse may turn a triangle's normal by at most this (0..180)
+    double minAreaVoxels2 = 1e-8;        ///< triangles below this area (voxels^2 of that level) are degenerate
+};
+
+struct DecimateStats
+{
+    size_t trianglesBefore = 0;
+    size_t trianglesAfter = 0;
+    size_t verticesBefore = 0;
+    size_t verticesAfter = 0;
+    size_t pass1Collapses = 0;   ///< triangles replaced by their barycentre
+    size_t pass2Collapses = 0;   ///< edges collapsed to their midpoint
+    size_t pass1Skipped = 0;     ///< short triangles kept because removing them would break the mesh
+    size_t pass2Skipped = 0;     ///< short edges kept for the same reason
+    double seconds = 0.0;
+};
+
+/// Two-pass short-edge decimation (paper section 3). Precondition: `mesh` is closed, manifold, oriented
+/// (throws InternalError otherwise); OptionError for options out of range. Keeps vertexLevel (all 0).
+DecimateStats decimate(Mesh& mesh, const DecimateOptions& options = {});
+
+/// Options of improve_base_mesh(). Lengths in voxels of the level of `phi` (its voxel size).
+struct ImproveOptions
+{
+    int rounds = 8;                       ///< outer rounds of (split/collapse) + flips + smoothing; >= 0
+    bool remesh = true;                   ///< split edges longer than 4/3 target, collapse shorter than 4/5
+    double targetEdgeVoxels = 1.0;        ///< target edge length in voxels of phi's level; > 0
+    bool flips = true;                    ///< flip edges that lower the valence deviation from 6
+    double maxFlipDihedralDegrees = 40.0; ///< only flip edges whose two normals differ by less (0..180)
+    int smoothingIterations = 2;          ///< tangential smoothing steps per round; >= 0
+    double smoothingDamping = 0.5;        ///< fraction of the tangential move applied per step (0..1]
+    int newtonSteps = 4;                  ///< pull-back steps p -= phi g/|g|^2 after smoothing; >= 0
+    double maxNormalChangeDegrees = 60.0; ///< a flip/collapse/move may turn a normal by at most this (0..180)
+    double minAreaVoxels2 = 1e-6;         ///< triangles below this area (voxels^2) are degenerate
+};
+
+struct ImproveStats
+{
+    size_t flips = 0;
+    size_t splits = 0;
+    size_t collapses = 0;
+    size_t rejectedMoves = 0;   ///< smoothing moves undone because a triangle would fold or degenerate
+    double minAngleMeanBefore = 0.0, minAngleMeanAfter = 0.0;   ///< degrees
+    double below30Before = 0.0, below30After = 0.0;             ///< share of triangles, 0..1
+    double valence6Before = 0.0, valence6After = 0.0;           ///< share of vertices, 0..1
+    double seconds = 0.0;
+};
+
+/// Improve the base mesh's triangle shapes and valences before refinement (goes beyond the paper:
+/// red 1-to-4 splits keep angles, so the final mesh's shape quality is mostly the base mesh's).
+/// `phi` is the normalized field (phi < 0 inside) of the level the base mesh came from; vertices moved by
+/// smoothing or created by splits are pulled back onto {phi = 0} of trilinear phi with a few Newton steps.
+/// Topology (components, genus) is kept: every edit is checked locally and undone when it would break the
+/// closed oriented 2-manifold. Serial, deterministic. Cost O(rounds * triangles).
+ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi,
+                               const ImproveOptions& options = {});
+
+/// Shape measures used by the stats and the tests.
+struct MeshQuality
+{
+    double minAngleMean = 0.0;   ///< mean over triangles of the smallest angle, degrees
+    double minAngleMin = 0.0;    ///< smallest angle of the mesh, degrees
+    double below30 = 0.0;        ///< share of triangles with a smallest angle below 30 degrees
+    double below10 = 0.0;        ///< share below 10 degrees
+    double valence6 = 0.0;       ///< share of vertices with valence 6
+    double edgeMean = 0.0;       ///< mean edge length, world units
+};
+MeshQuality mesh_quality(const Mesh& mesh);
+
+namespace detail {
+
+/// Local, journaled edit kernel for closed oriented manifold triangle meshes, shared by the base-mesh
+/// repair, decimate() and improve_base_mesh(). Edits are applied, then checked locally (fans of the
+/// touched vertices are single closed cycles of >= 3 triangles; touched triangles are not degenerate and
+/// do not turn their normal by more than a bound) and rolled back if the check fails.
+class MeshEditor
+{
+public:
+    explicit MeshEditor(const Mesh& mesh);
+
+    std::vector<Vec3> points;
+    std::vector<Tri> tris;
+    std::vector<char> triAlive, vertAlive;
+    std::vector<std::vector<int>> vertTris;   ///< alive triangles incident to each vertex
+
+    /// Triangles of edge (u,v): t0 holds u->v, t1 holds v->u. false when the edge does not exist.
+    bool edgeTriangles(int u, int v, int& t0, int& t1) const;
+    /// Opposite vertex of edge (u,v) in triangle t.
+    int opposite(int t, int u, int v) const;
+    std::vector<int> neighbours(int v) const;   ///< sorted unique
+    int valence(int v) const { return int(vertTris[v].size()); }
+
+    // Raw edits (journaled when a transaction is open). Return false if the edit cannot even be applied.
+    bool collapse(int keep, int remove, const Vec3& position);
+    bool flip(int u, int v);
+    /// Split edge (u,v) at position: returns the new vertex or -1.
+    int split(int u, int v, const Vec3& position);
+    void move(int v, const Vec3& position);
+
+    void begin();
+    void commit();
+    void rollback();
+    /// Check the touched vertices' fans and the touched triangles' shape; minArea in world units^2,
+    /// cosMaxTurn: cosine of the largest allowed normal turn of a touched triangle.
+    bool checkTouched(double minArea, double cosMaxTurn) const;
+
+    Vec3 normal(int t) const;   ///< unnormalized (twice the area)
+    Mesh toMesh() const;        ///< compact: drop dead vertices and triangles (order kept)
+
+private:
+    void touchTri(int t);
+    void touchVert(int v);
+    bool fanOk(int v) const;
+    bool inTx = false;
+    std::vector<std::pair<int, Tri>> oldTris;
+    std::vector<int> oldTriAlive;  // parallel to oldTris
+    std::vector<std::pair<int, Vec3>> oldPoints;
+    std::vector<std::pair<int, std::vector<int>>> oldVertTris;
+    std::vector<char> oldVertAlive;  // parallel to oldPoints
+    std::vector<std::pair<int, int>> newParent;  // (new triangle, triangle it was split from)
+    size_t pointsSizeAtBegin = 0, trisSizeAtBegin = 0;
+};
+
+} // namespace detail
+} // namespace vdb_isofit
