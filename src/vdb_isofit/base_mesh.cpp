@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <set>
 #include <numeric>
 #include <string>
 
@@ -42,7 +43,9 @@ double tri_area(const std::vector<Vec3>& P, const Tri& t)
 
 /// Pair the half-edges of every undirected edge. Returns twin[h] for h = 3*t + k (half-edge
 /// tri[k] -> tri[k+1]); counts the edges that needed angular pairing.
-std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<Tri>& T, size_t& nonManifold)
+std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<Tri>& T,
+                                 const std::set<std::pair<int, int>>& alternate,
+                                 std::vector<std::pair<int, int>>& nonManifold)
 {
     struct HE
     {
@@ -59,7 +62,7 @@ std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<T
         return std::tie(x.a, x.b, x.h) < std::tie(y.a, y.b, y.h);
     });
     std::vector<int> twin(3 * T.size(), -1);
-    nonManifold = 0;
+    nonManifold.clear();
     for (size_t i = 0; i < hes.size();) {
         size_t j = i;
         while (j < hes.size() && hes[j].a == hes[i].a && hes[j].b == hes[i].b) ++j;
@@ -78,7 +81,10 @@ std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<T
             twin[fwd[0]] = bwd[0];
             twin[bwd[0]] = fwd[0];
         } else {
-            ++nonManifold;
+            nonManifold.emplace_back(a, b);
+            // the alternative pairing (across the empty wedges) is used when the material pairing left
+            // both sheets on the same vertex copies (their fans connect around an end vertex)
+            const bool alt = alternate.count({a, b}) > 0;
             // Sort the triangles by angle around the edge axis e = b - a. A triangle holding a -> b has
             // its outward normal towards increasing angle (material on the decreasing side); one holding
             // b -> a the opposite. Walking by increasing angle, a b->a triangle is followed by material up
@@ -109,10 +115,10 @@ std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<T
             std::vector<char> used(n, 0);
             // start at each unpaired backward item in angular order, take the next unpaired forward one
             for (size_t k = 0; k < n; ++k) {
-                if (items[k].forward || used[k]) continue;
+                if (items[k].forward != alt || used[k]) continue;
                 for (size_t step = 1; step < n; ++step) {
                     const size_t m = (k + step) % n;
-                    if (items[m].forward && !used[m]) {
+                    if (items[m].forward == !alt && !used[m]) {
                         used[k] = used[m] = 1;
                         twin[items[k].h] = items[m].h;
                         twin[items[m].h] = items[k].h;
@@ -190,11 +196,18 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
         T.swap(kept);
     }
 
-    // 5. manifold repair: pair half-edges, then split vertices into one copy per fan
-    size_t nonManifoldEdges = 0;
-    const std::vector<int> twin = pair_half_edges(P, T, nonManifoldEdges);
-    st.repairedEdges = nonManifoldEdges;
-    {
+    // 5. manifold repair: pair half-edges, then split vertices into one copy per fan. When the material
+    //    pairing of a non-manifold edge leaves its two sheets on the same copies of both end vertices (the
+    //    fans connect around an end), that edge is re-paired the other way and the split redone.
+    std::set<std::pair<int, int>> alternate;
+    std::vector<std::pair<int, int>> nonManifoldEdges;
+    std::vector<Vec3> outP;
+    std::vector<Tri> outT;
+    for (int attempt = 0; attempt < 4; ++attempt) {
+        const std::vector<int> twin = pair_half_edges(P, T, alternate, nonManifoldEdges);
+        if (attempt == 0) st.repairedEdges = nonManifoldEdges.size();
+        st.vertexCopies = 0;
+        st.repairedVertices = 0;
         // corners c = 3t + k (vertex T[t][k]); the corner after c around its vertex is the corner at the
         // same vertex in the triangle of twin(outgoing half-edge of c).
         UnionFind uf(3 * T.size());
@@ -246,11 +259,32 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
         }
         for (size_t v = 0; v < P.size(); ++v)
             if (fanCount[v] > 1) ++st.repairedVertices;
-        P.swap(newPoints);
-        T.swap(T2);
+        outP.swap(newPoints);
+        outT.swap(T2);
+        // any edge still with more than two triangles? (count undirected edges of the result)
+        std::map<std::pair<int, int>, int> count;
+        for (const Tri& t : outT)
+            for (int k = 0; k < 3; ++k)
+                ++count[{std::min(t[k], t[(k + 1) % 3]), std::max(t[k], t[(k + 1) % 3])}];
+        bool again = false;
+        for (const auto& [e, n] : count)
+            if (n > 2) {
+                const std::pair<int, int> oe{std::min(origin[e.first], origin[e.second]),
+                                             std::max(origin[e.first], origin[e.second])};
+                if (alternate.count(oe)) alternate.erase(oe);
+                else alternate.insert(oe);
+                again = true;
+            }
+        if (!again) break;
+        if (attempt == 3)
+            throw InternalError("extract_base_mesh: could not resolve a non-manifold edge of the marching "
+                                "cubes mesh (please report the volume)");
     }
+    P.swap(outP);
+    T.swap(outT);
 
-    // 6. zero-area triangles: collapse the shortest edge, or flip the longest (a cap); local checks
+    // 6. zero-area triangles and folded edges (near-coincident points of the mesher): collapse the
+    //    shortest edge, or flip the longest (a cap); every edit checked locally
     Mesh mesh;
     mesh.points = P;
     mesh.triangles = T;
@@ -258,11 +292,24 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
         // drop unreferenced points (welding can leave none, but copies always are referenced)
         detail::MeshEditor ed(mesh);
         const double cosAny = std::cos(120.0 * kPi / 180.0);
+        const double cosFold = std::cos(165.0 * kPi / 180.0);  // validate() flags dihedrals above 170
         for (int pass = 0; pass < 10; ++pass) {
             size_t fixedNow = 0, left = 0;
             for (size_t t = 0; t < ed.tris.size(); ++t) {
-                if (!ed.triAlive[t] || tri_area(ed.points, ed.tris[t]) >= minArea) continue;
+                if (!ed.triAlive[t]) continue;
                 const Tri tri = ed.tris[t];
+                bool folded = false;
+                const bool degenerate = tri_area(ed.points, tri) < minArea;
+                if (!degenerate) {
+                    const Vec3 n = ed.normal(int(t));
+                    for (int k = 0; k < 3 && !folded; ++k) {
+                        int t0, t1;
+                        if (!ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) continue;
+                        const Vec3 m = ed.normal(t1);
+                        folded = n.dot(m) < cosFold * n.length() * m.length();
+                    }
+                }
+                if (!degenerate && !folded) continue;
                 int ks = 0, kl = 0;
                 double ls = 1e300, ll = -1;
                 for (int k = 0; k < 3; ++k) {
@@ -272,7 +319,7 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
                 }
                 bool ok = false;
                 // a) collapse the shortest edge to its midpoint (a needle / tiny triangle)
-                if (ls <= 0.5 * ll) {
+                if (ls < 0.25 * ll || folded) {
                     const int u = tri[ks], v = tri[(ks + 1) % 3];
                     ed.begin();
                     ok = ed.collapse(std::min(u, v), std::max(u, v), 0.5 * (ed.points[u] + ed.points[v])) &&
@@ -324,7 +371,40 @@ Mesh extract_base_mesh(const openvdb::FloatGrid& phi, const BaseMeshOptions& opt
     std::vector<openvdb::Vec3s> points;
     std::vector<openvdb::Vec3I> triangles;
     std::vector<openvdb::Vec4I> quads;
-    openvdb::tools::volumeToMesh(phi, points, triangles, quads, opt.isoValue, /*adaptivity=*/0.0,
+    // volumeToMesh picks its winding from the grid class (it assumes "inside is above the iso-value" for
+    // every class but GRID_LEVEL_SET). Our phi is inside-below-zero whatever its class, so mesh a shallow
+    // copy (shared tree) tagged as a level set: the class changes nothing but the winding, which is then
+    // always inward and reversed below.
+    openvdb::FloatGrid::ConstPtr tagged = phi.copy();
+    openvdb::ConstPtrCast<openvdb::FloatGrid>(tagged)->setGridClass(openvdb::GRID_LEVEL_SET);
+    // Samples exactly at the iso-value (integer scans with an integer iso, clamped backgrounds) make
+    // volumeToMesh emit coincident points whose welding pinches the surface. Meshing at iso + delta, with
+    // delta a tiny fraction of the field's range that no sample equals, keeps every point distinct
+    // (those samples count as inside: the enclosing side); the tiny triangles this leaves are removed by
+    // the decimation. The surface moves by delta / |grad phi|, far below a voxel.
+    double iso = opt.isoValue;
+    {
+        bool exact = false;
+        double maxAbs = 0.0;
+        for (auto it = phi.cbeginValueOn(); it; ++it) {
+            const double v = double(*it) - opt.isoValue;
+            if (v == 0.0) exact = true;
+            maxAbs = std::max(maxAbs, std::abs(v));
+        }
+        if (exact && maxAbs > 0) {
+            double delta = 1e-4 * maxAbs;
+            for (int tries = 0; tries < 8; ++tries) {
+                bool hit = false;
+                const float target = float(opt.isoValue + delta);
+                for (auto it = phi.cbeginValueOn(); it && !hit; ++it) hit = (*it == target);
+                if (!hit) break;
+                delta *= 1.37;
+            }
+            iso = double(float(opt.isoValue + delta));
+            st.isoShift = iso - opt.isoValue;
+        }
+    }
+    openvdb::tools::volumeToMesh(*tagged, points, triangles, quads, iso, /*adaptivity=*/0.0,
                                  /*relaxDisorientedTriangles=*/false);
     st.rawQuads = quads.size() + triangles.size();
     st.rawVertices = points.size();

@@ -5,6 +5,8 @@
 ///
 /// Steps:
 ///  1. openvdb::tools::volumeToMesh(phi, iso 0, adaptivity 0): quads (and no triangles at adaptivity 0);
+///     when samples equal the iso-value exactly, the iso is shifted by a tiny delta (1e-4 of the field's
+///     range) so that they count as inside and volumeToMesh emits no coincident points;
 ///  2. vertices welded (exact duplicate positions share one index);
 ///  3. each quad split along its shorter diagonal (the other one when that would give a zero-area
 ///     triangle); winding reversed, because volumeToMesh winds its polygons inward for our convention
@@ -47,6 +49,7 @@ struct BaseMeshStats
     size_t rawQuads = 0;             ///< polygons from volumeToMesh
     size_t rawTriangles = 0;         ///< after the quad split, before any repair
     size_t rawVertices = 0;
+    double isoShift = 0.0;           ///< phi units: iso + isoShift was meshed (non-zero when samples hit iso)
     size_t weldedVertices = 0;       ///< exact duplicates merged
     size_t droppedRepeated = 0;      ///< triangles with a repeated vertex dropped
     size_t cancelledPairs = 0;       ///< coincident opposite triangle pairs removed
