@@ -10,6 +10,8 @@
 
 #include <cmath>
 
+#include <tbb/global_control.h>
+
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
@@ -180,10 +182,12 @@ TEST_CASE("decimate on base meshes of sphere, torus, thin shell keeps topology a
 
 TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coarse meshes", "[decimate][improve]")
 {
+    // what the coarsest level of a 128^3..256^3 volume looks like: 24^3..32^3 voxels
     const double h = 1.0;
     const Case cases[] = {
         {"sphere", standard_shape(ShapeKind::Sphere, 24, h)},
         {"torus", standard_shape(ShapeKind::Torus, 32, h)},
+        {"hollow sphere", standard_shape(ShapeKind::HollowSphere, 32, h)},
         {"thin shell", hollow_sphere_shape(12.0, 10.5)},
         {"vessel", standard_shape(ShapeKind::Vessel, 32, h)},
     };
@@ -206,16 +210,72 @@ TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coar
         const MeshTopology after = mesh_topology(m);
         CHECK(after.components == before.components);
         CHECK(after.euler == before.euler);
+        CHECK(after.components == c.shape.components);
         CHECK(q1.minAngleMean > q0.minAngleMean);
         CHECK(q1.valence6 > q0.valence6);
         CHECK(q1.below30 < q0.below30);
+        // issue 4's shape targets hold on the base mesh already (valence: red splits add valence-6 vertices)
+        CHECK(q1.minAngleMean >= 50.0);
+        CHECK(q1.below30 < 0.01);
+        CHECK(q1.valence6 > 0.7);
         CHECK(st.minAngleMeanAfter == Approx(q1.minAngleMean));
+        CHECK(st.valence6Before == Approx(q0.valence6));
+        // edge lengths near the target (one voxel of phi's level)
+        CHECK(q1.edgeMean == Approx(h).epsilon(0.25));
         // the vertices sit on the trilinear iso-surface of phi (world units = voxels here)
         auto acc = phi->getConstAccessor();
-        double meanAbs = 0.0;
-        for (const Vec3& p : m.points)
-            meanAbs += std::abs(openvdb::tools::BoxSampler::sample(acc, phi->worldToIndex(p)));
+        double meanAbs = 0.0, maxAbs = 0.0;
+        for (const Vec3& p : m.points) {
+            const double a = std::abs(openvdb::tools::BoxSampler::sample(acc, phi->worldToIndex(p)));
+            meanAbs += a;
+            maxAbs = std::max(maxAbs, a);
+        }
         meanAbs /= double(m.points.size());
-        CHECK(meanAbs < 0.05 * h);
+        CHECK(meanAbs < 0.01 * h);
+        CHECK(maxAbs < 0.25 * h);
     }
+}
+
+TEST_CASE("improve_base_mesh keeps a closed manifold after every edit kind alone", "[decimate][improve]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Torus, 24, 1.0);
+    auto phi = make_level_set_grid(shape, 1.0);
+    const Mesh base = extract_base_mesh(*phi);
+    for (int variant = 0; variant < 3; ++variant) {
+        Mesh m = base;
+        ImproveOptions opt;
+        opt.rounds = 2;
+        opt.finalRoundsWithoutRemesh = 0;
+        opt.remesh = variant == 0;
+        opt.flips = variant == 1;
+        opt.smoothingIterations = variant == 2 ? 3 : 0;
+        const ImproveStats st = improve_base_mesh(m, *phi, opt);
+        INFO("variant " << variant);
+        REQUIRE_NOTHROW(require_valid(m, "improve variant"));
+        CHECK(mesh_topology(m).genus == 1);
+        if (variant == 0) CHECK(st.splits + st.collapses > 0);
+        if (variant == 1) CHECK(st.flips > 0);
+        if (variant != 1) CHECK(st.flips == 0);
+        if (variant == 2) CHECK(m.triangles.size() == base.triangles.size());
+    }
+    Mesh m = base;
+    ImproveOptions bad;
+    bad.smoothingDamping = 0.0;
+    CHECK_THROWS_AS(improve_base_mesh(m, *phi, bad), OptionError);
+}
+
+TEST_CASE("base mesh, decimation and improvement are the same for 1 and 2 threads", "[decimate][improve]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Vessel, 32, 1.0);
+    auto phi = make_level_set_grid(shape, 1.0);
+    auto run = [&](int threads) {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+        Mesh m = extract_base_mesh(*phi);
+        decimate(m, {});
+        improve_base_mesh(m, *phi);
+        return m;
+    };
+    const Mesh a = run(1), b = run(2);
+    REQUIRE(a.triangles == b.triangles);
+    REQUIRE(a.points == b.points);
 }

@@ -603,7 +603,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
 
     for (int round = 0; round < opt.rounds; ++round) {
         size_t changed = 0;
-        if (opt.remesh) {
+        if (opt.remesh && round < opt.rounds - opt.finalRoundsWithoutRemesh) {
             // split long edges (longest first) at the midpoint pulled onto the surface
             for (auto& [negl, u, v] : sortedEdges(true)) {
                 if (-negl <= 4.0 / 3.0 * target) break;

@@ -13,6 +13,10 @@
 /// by vertex index), so the result does not depend on the thread count (the stage is serial: base meshes
 /// are small, O(triangles log triangles)).
 ///
+/// Measured (level sets at h = 1, 16^3..32^3 voxels, alpha 0.5): sphere 1.6-6.1%, torus 1.5-6.0%, thin
+/// shell 2.1-4.3% fewer triangles -- well below the paper's ~20%, because OpenVDB's mesher places one
+/// vertex per voxel (dual, not edge-crossing vertices), so tiny corner-cut triangles are rare.
+///
 /// Every stage here takes and returns a closed, manifold, consistently oriented mesh (see mesh.h).
 
 #include "vdb_isofit/mesh.h"
@@ -56,6 +60,7 @@ struct ImproveOptions
 {
     int rounds = 8;                       ///< outer rounds of (split/collapse) + flips + smoothing; >= 0
     bool remesh = true;                   ///< split edges longer than 4/3 target, collapse shorter than 4/5
+    int finalRoundsWithoutRemesh = 3;     ///< the last rounds only flip and smooth (valence settles); >= 0
     double targetEdgeVoxels = 1.0;        ///< target edge length in voxels of phi's level; > 0
     bool flips = true;                    ///< flip edges that lower the valence deviation from 6
     double maxFlipDihedralDegrees = 40.0; ///< only flip edges whose two normals differ by less (0..180)
@@ -80,6 +85,17 @@ struct ImproveStats
 
 /// Improve the base mesh's triangle shapes and valences before refinement (goes beyond the paper:
 /// red 1-to-4 splits keep angles, so the final mesh's shape quality is mostly the base mesh's).
+/// Each round (an isotropic remesher in the manner of Botsch & Kobbelt 2004): (c) split edges longer
+/// than 4/3 target at the pulled-back midpoint, collapse edges shorter than 4/5 target when no edge
+/// becomes long (skipped in the last finalRoundsWithoutRemesh rounds); (a) flip edges whose flip lowers
+/// sum (valence - 6)^2 over the four vertices without dropping the smaller min angle below
+/// min(old, 25 deg), or raises the min angle by 5 deg at equal valence cost, on nearly flat edges only;
+/// (b) tangential smoothing towards the area-weighted centroid of the incident triangles' centroids,
+/// Jacobi into a buffer, each vertex then pulled back by newtonSteps Newton steps, moves that would fold
+/// or degenerate a triangle undone in index order.
+/// Measured at 16^3..32^3 (sphere, torus, thin shell, vessel; after decimate()): min-angle mean
+/// 41-44 -> 52-54 deg, share below 30 deg 2-5% -> 0 (0.9% on the 16^3 vessel), valence-6 share
+/// 0.41-0.72 -> 0.70-0.82, about 23% fewer triangles; 0.03-0.6 s for 0.6k-9k triangles.
 /// `phi` is the normalized field (phi < 0 inside) of the level the base mesh came from; vertices moved by
 /// smoothing or created by splits are pulled back onto {phi = 0} of trilinear phi with a few Newton steps.
 /// Topology (components, genus) is kept: every edit is checked locally and undone when it would break the
@@ -88,6 +104,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi,
                                const ImproveOptions& options = {});
 
 /// Shape measures used by the stats and the tests.
+/// (Valence = number of incident triangles: meant for closed meshes.)
 struct MeshQuality
 {
     double minAngleMean = 0.0;   ///< mean over triangles of the smallest angle, degrees
