@@ -505,22 +505,39 @@ public:
     {
         return openvdb::tools::BoxSampler::sample(mAcc, mGrid.worldToIndex(w));
     }
-    Vec3 grad(const Vec3& w) const
+    /// Trilinear phi (the BoxSampler convention: samples at integer index coordinates) and its analytic
+    /// gradient inside the cell, from one fetch of the cell's 8 corners; gradient in world units.
+    double phiAndGradient(const Vec3& w, Vec3& gradWorld) const
     {
-        const double h = 0.5 * mVoxel;
-        Vec3 g;
-        for (int i = 0; i < 3; ++i) {
-            Vec3 e(0.0);
-            e[i] = h;
-            g[i] = (phi(w + e) - phi(w - e)) / (2 * h);
-        }
-        return g;
+        const Vec3 p = mGrid.worldToIndex(w);
+        const openvdb::Coord c(int(std::floor(p[0])), int(std::floor(p[1])), int(std::floor(p[2])));
+        const double fx = p[0] - c[0], fy = p[1] - c[1], fz = p[2] - c[2];
+        double v[2][2][2];
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j)
+                for (int k = 0; k < 2; ++k) v[i][j][k] = mAcc.getValue(c.offsetBy(i, j, k));
+        auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
+        double vx[2];
+        // along z first
+        double e[2][2];
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j) e[i][j] = lerp(v[i][j][0], v[i][j][1], fz);
+        for (int i = 0; i < 2; ++i) vx[i] = lerp(e[i][0], e[i][1], fy);
+        const double value = lerp(vx[0], vx[1], fx);
+        const double gx = vx[1] - vx[0];
+        const double gy = lerp(e[0][1] - e[0][0], e[1][1] - e[1][0], fx);
+        double ez[2][2];
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j) ez[i][j] = v[i][j][1] - v[i][j][0];
+        const double gz = lerp(lerp(ez[0][0], ez[0][1], fy), lerp(ez[1][0], ez[1][1], fy), fx);
+        gradWorld = mGrid.transform().baseMap()->applyIJT(Vec3(gx, gy, gz), p);
+        return value;
     }
     Vec3 pull(Vec3 p, int steps) const
     {
         for (int s = 0; s < steps; ++s) {
-            const double f = phi(p);
-            const Vec3 g = grad(p);
+            Vec3 g;
+            const double f = phiAndGradient(p, g);
             const double g2 = g.lengthSqr();
             if (g2 <= 0 || !std::isfinite(f)) break;
             Vec3 d = g * (f / g2);
@@ -675,6 +692,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
         // tangential smoothing (area-weighted centroid of the incident triangles' centroids, tangential
         // part only), Jacobi-style into a buffer, then pull back onto the iso-surface; moves that fold or
         // degenerate a triangle are undone vertex by vertex in index order (deterministic).
+        std::vector<Vec3> scratchNormals;
         for (int it = 0; it < opt.smoothingIterations; ++it) {
             const size_t nv = ed.points.size();
             std::vector<Vec3> next(ed.points);
@@ -696,11 +714,29 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
             }
             for (size_t v = 0; v < nv; ++v) {
                 if (!ed.vertAlive[v] || ed.vertTris[v].empty()) continue;
-                ed.begin();
-                ed.move(int(v), next[v]);
-                if (ed.checkTouched(minArea, cosTurn)) ed.commit();
-                else {
-                    ed.rollback();
+                // a move changes no connectivity: check only v's triangles (area, normal turn, no fold
+                // against their neighbours across v's edges)
+                const Vec3 old = ed.points[v];
+                std::vector<Vec3>& oldN = scratchNormals;
+                oldN.clear();
+                for (int t : ed.vertTris[v]) oldN.push_back(ed.normal(t));
+                ed.points[v] = next[v];
+                bool ok = true;
+                for (size_t i = 0; i < ed.vertTris[v].size() && ok; ++i) {
+                    const int t = ed.vertTris[v][i];
+                    const Vec3 n = ed.normal(t);
+                    const double nl = n.length(), ol = oldN[i].length();
+                    if (0.5 * nl < minArea || n.dot(oldN[i]) < cosTurn * nl * ol) ok = false;
+                    const Tri& tri = ed.tris[t];
+                    for (int k = 0; k < 3 && ok; ++k) {
+                        int t0, t1;
+                        if (!ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) { ok = false; break; }
+                        const Vec3 m = ed.normal(t1);
+                        if (n.dot(m) < -0.9 * nl * m.length()) ok = false;
+                    }
+                }
+                if (!ok) {
+                    ed.points[v] = old;
                     ++st.rejectedMoves;
                 }
             }
