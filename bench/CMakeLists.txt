@@ -15,10 +15,15 @@ if(Python3_Interpreter_FOUND)
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_bench.py --smoke --check --no-fetch
             --build ${CMAKE_BINARY_DIR} --out ${CMAKE_CURRENT_BINARY_DIR}/smoke)
   set_tests_properties(bench-smoke PROPERTIES LABELS bench-smoke TIMEOUT 900)
+  # The synthetic cases have the topology they were built with (shell 2/0, torus 1/1, vessel 1/0).
+  add_test(NAME bench-synth-topology
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_bench.py --synth-check
+            --build ${CMAKE_BINARY_DIR} --out ${CMAKE_CURRENT_BINARY_DIR})
+  set_tests_properties(bench-synth-topology PROPERTIES LABELS bench TIMEOUT 600)
 else()
   message(WARNING "python3 not found: the bench-smoke test is not registered")
 endif()
 
 # The comparison tool's distance machinery against closed forms and brute force.
 add_test(NAME bench-mesh-compare-selftest COMMAND mesh_compare --self-test)
-set_tests_properties(bench-mesh-compare-selftest PROPERTIES LABELS bench-smoke)
+set_tests_properties(bench-mesh-compare-selftest PROPERTIES LABELS bench)

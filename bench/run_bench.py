@@ -53,13 +53,13 @@ TIMEOUT_S = 1800  # per process; --timeout
 
 # name, how to make the input, iso (None: computed by the rule), whether it is a Table-1 case
 CASES = [
-    {"name": "shell", "synth": ["shell"], "iso": 500.0, "volume": "128^3",
+    {"name": "shell", "synth": ["shell"], "iso": 500.0, "volume": "128^3", "topology": (2, 0),
      "source": "synthetic: thin spherical shell, wall 3 voxels, CT-like"},
-    {"name": "torus", "synth": ["torus"], "iso": 500.0, "volume": "128^3",
+    {"name": "torus", "synth": ["torus"], "iso": 500.0, "volume": "128^3", "topology": (1, 1),
      "source": "synthetic: tilted solid torus, CT-like"},
-    {"name": "vessel256", "synth": ["vessel"], "iso": 500.0, "volume": "256^3",
+    {"name": "vessel256", "synth": ["vessel"], "iso": 500.0, "volume": "256^3", "topology": (1, 0),
      "source": "synthetic: amphora-like open vessel, wall 3 voxels, CT-like"},
-    {"name": "vessel512", "synth": ["vessel", "--size", "512"], "iso": 500.0, "volume": "512^3",
+    {"name": "vessel512", "synth": ["vessel", "--size", "512"], "iso": 500.0, "volume": "512^3", "topology": (1, 0),
      "source": "synthetic: the same vessel at half the voxel size (scaling)"},
     {"name": "brain", "scan": "ch2bet.nii.gz", "iso": None, "volume": "181x217x181",
      "source": "MRI T1, skull-stripped Colin27 (Debian mricron-data)"},
@@ -735,6 +735,13 @@ def check(results):
         refm = r.get("reference_metrics")
         if not refm or any(k not in refm for k in MESH_KEYS):
             problems.append(n + ": reference metrics missing")
+        else:
+            want = next(c for c in CASES if c["name"] == n).get("topology")
+            if want and (refm["components"], refm["genus"]) != tuple(want):
+                problems.append(n + ": reference has %d components, genus %d; the synthetic case has %d, %d"
+                                % (refm["components"], refm["genus"], want[0], want[1]))
+            if not (refm["closed"] and refm["manifold"]):
+                problems.append(n + ": reference mesh is not closed and manifold")
         cad = get(r, "compare", "adaptive")
         ad = get(r, "runs", "adaptive")
         if not cad or any(k not in cad["mesh"] for k in MESH_KEYS) or \
@@ -763,6 +770,32 @@ def check(results):
     return problems
 
 
+def synth_check(args):
+    """Each synthetic volume (vessel at 128^3 to stay fast) meshed by the reference has the topology it was
+    built with, closed and manifold. Exit status 1 otherwise."""
+    bench = Bench(args)
+    bench.require_tools()
+    out = os.path.join(bench.out, "synth_check")
+    os.makedirs(out, exist_ok=True)
+    failures = 0
+    for name, cmd, want in (("shell", ["shell"], (2, 0)), ("torus", ["torus"], (1, 1)),
+                            ("vessel128", ["vessel", "--size", "128"], (1, 0))):
+        vdb, ply, js = (os.path.join(out, name + e) for e in (".vdb", ".ply", ".json"))
+        steps = [[bench.bin["synth"]] + cmd + [vdb, "--quiet"], [bench.bin["mc"], vdb, ply, "--quiet"],
+                 [bench.bin["compare"], ply, ply, "--max-subdivision", "1", "--json", js]]
+        if any(run_plain(c)[0] != 0 for c in steps):
+            log("synth-check %s: a tool failed" % name)
+            failures += 1
+            continue
+        m = load_json(js)["reference"]
+        got = (m["components"], m["genus"])
+        ok = got == want and m["closed"] and m["manifold"] and m["oriented"] and m["volume"] > 0
+        log("synth-check %s: components %d genus %d closed %s manifold %s volume %.4g: %s"
+            % (name, got[0], got[1], m["closed"], m["manifold"], m["volume"], "ok" if ok else "WRONG"))
+        failures += 0 if ok else 1
+    sys.exit(1 if failures else 0)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--build", default=os.path.join(ROOT, "build"), help="CMake build directory (default: build)")
@@ -776,8 +809,14 @@ def main():
     ap.add_argument("--no-fetch", action="store_true", help="do not run bench/fetch_data.sh")
     ap.add_argument("--adaptive-steps", type=int, default=5, help="bisection steps of the adaptivity search")
     ap.add_argument("--timeout", type=int, default=TIMEOUT_S, help="seconds before a tool run is killed")
+    ap.add_argument("--synth-check", action="store_true",
+                    help="only check that each synthetic volume has its intended topology (CTest)")
     args = ap.parse_args()
     globals()["TIMEOUT_S"] = args.timeout
+    if args.synth_check:
+        if args.out is None:
+            args.out = os.path.join(HERE, "out")
+        synth_check(args)
     if args.out is None:
         args.out = os.path.join(HERE, "out", "smoke" if args.smoke else "")
     names = [c["name"] for c in CASES]
