@@ -74,3 +74,156 @@ TEST_CASE("Sampler: local distance on a fog volume matches the analytic distance
         ++checked;
     }
 }
+
+#include "vdb_isofit/distance.h"
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/pyramid.h"
+#include "vdb_isofit/volume.h"
+
+#include <tbb/global_control.h>
+
+namespace {
+
+struct ErrorStats
+{
+    double mean = 0.0, max = 0.0;
+    size_t n = 0;
+};
+
+/// |d^0 - analytic| in voxels at random points with |sdf| <= maxVoxels voxels.
+ErrorStats distance_error(const LevelField& f, const TestShape& shape, double maxVoxels, unsigned seed)
+{
+    const double h = f.voxelSize;
+    std::mt19937 rng(seed);
+    const openvdb::BBoxd b(shape.bounds.min() - Vec3(4 * h), shape.bounds.max() + Vec3(4 * h));
+    std::uniform_real_distribution<double> ux(b.min()[0], b.max()[0]), uy(b.min()[1], b.max()[1]),
+        uz(b.min()[2], b.max()[2]);
+    const auto smp = f.sampler();
+    ErrorStats e;
+    while (e.n < 4000) {
+        const Vec3 p(ux(rng), uy(rng), uz(rng));
+        const double truth = shape.sdf(p);
+        if (std::abs(truth) > maxVoxels * h) continue;
+        const double err = std::abs(smp.distance(p) - truth) / h;
+        e.mean += err;
+        e.max = std::max(e.max, err);
+        ++e.n;
+    }
+    e.mean /= double(e.n);
+    return e;
+}
+
+} // namespace
+
+TEST_CASE("d^0 of an analytic sphere and a hollow shell within 0.1 voxel across the band", "[distance]")
+{
+    for (ShapeKind k : {ShapeKind::Sphere, ShapeKind::HollowSphere}) {
+        const TestShape shape = standard_shape(k, 64, 0.5);
+        for (bool ls : {true, false}) {
+            // Level sets: the whole 3-voxel band. Fog volumes: where the fog's 2-voxel ramp gives phi a
+            // gradient (beyond it the density is constant and no local method can see the surface).
+            const double across = ls ? 3.0 : 1.5;
+            auto grid = ls ? make_level_set_grid(shape, 0.5, 4.0) : make_fog_grid(shape, 0.5);
+            VolumeOptions vo;
+            vo.iso = ls ? 0.0 : 500.0;
+            const Volume vol = make_volume(grid, vo);
+            for (DistanceMethod m : {DistanceMethod::Local, DistanceMethod::NewtonBand}) {
+                CAPTURE(shape.name, ls, distance_method_name(m));
+                DistanceOptions dopt;
+                dopt.method = m;
+                const LevelField f = build_distance_field(vol.phi, 0, dopt);
+                CHECK(f.bandWidth == Approx(3.0 * 0.5));
+                CHECK((f.distance == nullptr) == (m == DistanceMethod::Local));
+                const ErrorStats e = distance_error(f, shape, m == DistanceMethod::NewtonBand ? across - 0.5 : across, 11);
+                CAPTURE(e.mean, e.max);
+                CHECK(e.max < 0.1);
+                CHECK(e.mean < 0.03);
+            }
+        }
+    }
+}
+
+TEST_CASE("fast sweeping distance on the band: first-order accurate, right signs, clamped", "[distance]")
+{
+    const TestShape shape = standard_shape(ShapeKind::HollowSphere, 64, 0.5);
+    const Volume vol = make_volume(make_level_set_grid(shape, 0.5, 4.0));
+    DistanceOptions dopt;
+    dopt.method = DistanceMethod::FastSweeping;
+    size_t band = 0;
+    const LevelField f = build_distance_field(vol.phi, 0, dopt, &band);
+    REQUIRE(f.distance);
+    CHECK(band > 0);
+    CHECK(f.distance->getGridClass() == openvdb::GRID_LEVEL_SET);
+    const ErrorStats e = distance_error(f, shape, 2.5, 12);
+    CAPTURE(e.mean, e.max);
+    CHECK(e.mean < 0.1);
+    CHECK(e.max < 0.6);  // measured ~0.5 voxel: the Eikonal solver is first order
+    const auto smp = f.sampler();
+    // Far inside the material and far outside: clamped to the band with the right sign.
+    CHECK(smp.distance(Vec3(0.8 * shape.bounds.max()[0], 0, 0)) == Approx(-f.bandWidth));
+    CHECK(smp.distance(Vec3(0, 0, 0)) == Approx(f.bandWidth));
+    CHECK(smp.distance(Vec3(100, 0, 0)) == Approx(f.bandWidth));
+}
+
+TEST_CASE("surface band mask: crossing voxels dilated, follows the surface not the volume", "[distance]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Sphere, 64, 1.0);
+    const Volume vol = make_volume(make_fog_grid(shape, 1.0), VolumeOptions{"", 500.0});
+    const auto m0 = surface_band_mask(*vol.phi, 0);
+    const auto m3 = surface_band_mask(*vol.phi, 3);
+    // A sphere of radius 28: ~4 pi r^2 ~ 9850 voxels of surface; crossing voxels on both sides ~2x.
+    CHECK(m0->activeVoxelCount() > 10000);
+    CHECK(m0->activeVoxelCount() < 40000);
+    CHECK(m3->activeVoxelCount() > 3 * m0->activeVoxelCount());
+    CHECK(m3->activeVoxelCount() < vol.phi->activeVoxelCount());
+    // Every mask voxel is within 1 voxel (dilation 0) of the analytic surface.
+    size_t far = 0;
+    for (auto it = m0->cbeginValueOn(); it; ++it)
+        if (std::abs(shape.sdf(vol.phi->transform().indexToWorld(it.getCoord()))) > 1.0) ++far;
+    CHECK(far == 0);
+}
+
+TEST_CASE("distance fields are identical for 1 and 2 threads", "[distance][threads]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Blob, 64, 1.0);
+    const Volume vol = make_volume(make_fog_grid(shape, 1.0), VolumeOptions{"", 500.0});
+    PyramidOptions po;
+    po.levels = 3;
+    const Pyramid pyr = build_pyramid(vol.phi, po);
+    for (DistanceMethod m : {DistanceMethod::FastSweeping, DistanceMethod::NewtonBand}) {
+        CAPTURE(distance_method_name(m));
+        DistanceOptions dopt;
+        dopt.method = m;
+        auto build = [&](int threads) {
+            tbb::global_control gc(tbb::global_control::max_allowed_parallelism, size_t(threads));
+            return build_distance_fields(pyr.levels, dopt);
+        };
+        const auto a = build(1), b = build(2);
+        REQUIRE(a.size() == b.size());
+        for (size_t l = 0; l < a.size(); ++l) {
+            CAPTURE(l);
+            REQUIRE(a[l].distance);
+            REQUIRE(b[l].distance);
+            CHECK(a[l].distance->activeVoxelCount() == b[l].distance->activeVoxelCount());
+            auto acc = b[l].distance->getConstAccessor();
+            size_t diff = 0;
+            for (auto it = a[l].distance->cbeginValueAll(); it; ++it) {
+                openvdb::CoordBBox bb;
+                it.getBoundingBox(bb);
+                if (acc.getValue(bb.min()) != *it || acc.isValueOn(bb.min()) != it.isValueOn()) ++diff;
+            }
+            CHECK(diff == 0);
+        }
+    }
+}
+
+TEST_CASE("distance options out of range throw OptionError", "[distance]")
+{
+    const Volume vol = make_volume(make_level_set_grid(standard_shape(ShapeKind::Sphere, 32), 1.0));
+    DistanceOptions d;
+    d.bandVoxels = 0.0;
+    CHECK_THROWS_AS(build_distance_field(vol.phi, 0, d), OptionError);
+    d.bandVoxels = 3.0;
+    d.sweeps = 0;
+    CHECK_THROWS_AS(build_distance_field(vol.phi, 0, d), OptionError);
+}

@@ -15,3 +15,8 @@ add_executable(vdb_isofit_synth vdb_isofit_synth.cpp)
 target_link_libraries(vdb_isofit_synth PRIVATE vdb_isofit)
 target_compile_options(vdb_isofit_synth PRIVATE -Wall -Wextra -Wpedantic)
 install(TARGETS vdb_isofit_synth RUNTIME DESTINATION bin)
+
+# Measurement of the foundation stages against volumeToMesh (README numbers; not a test).
+add_executable(vdb_isofit_measure vdb_isofit_measure.cpp)
+target_link_libraries(vdb_isofit_measure PRIVATE vdb_isofit)
+target_compile_options(vdb_isofit_measure PRIVATE -Wall -Wextra -Wpedantic)

@@ -85,14 +85,31 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
         const Vec3 next = q + step;
         const double fn = smp.phi(next);
         if (!sameSide(fn)) {
-            // Reached or crossed S^l: bisect between q and next, which bracket a zero of trilinear phi.
+            // Reached or crossed S^l: q and next bracket a zero of trilinear phi along the step; a few
+            // Illinois (regula falsi) steps find it to well below a thousandth of a voxel (cheaper than
+            // bisection: the trilinear segment is a cubic, nearly linear at this scale).
             Vec3 a = q, b = next;
-            if (fn != 0.0)
-                for (int k = 0; k < 40 && (b - a).length() > tol; ++k) {
-                    const Vec3 m = 0.5 * (a + b);
-                    if (sameSide(smp.phi(m))) a = m; else b = m;
+            double fa = f, fb = fn;
+            Vec3 m = fn == 0.0 ? next : a;
+            int side = 0;
+            for (int k = 0; k < 12 && fb != 0.0; ++k) {
+                const double t = fa / (fa - fb);
+                m = a + (b - a) * t;
+                const double fm = smp.phi(m);
+                if ((b - a).length() * std::min(t, 1.0 - t) < tol || fm == 0.0) break;
+                if (sameSide(fm)) {
+                    a = m;
+                    fa = fm;
+                    if (side == -1) fb *= 0.5;
+                    side = -1;
+                } else {
+                    b = m;
+                    fb = fm;
+                    if (side == 1) fa *= 0.5;
+                    side = 1;
                 }
-            q = fn == 0.0 ? next : 0.5 * (a + b);
+            }
+            q = m;
             f = 0.0;
             converged = true;
         } else {
