@@ -203,8 +203,15 @@ Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& optio
     const auto mm = openvdb::tools::minMax(phi->tree());
     const double bg = phi->background();
     const double lo = std::min<double>(mm.min(), bg), hi = std::max<double>(mm.max(), bg);
+    std::optional<double> metaIso;
+    if (auto m = input->getMetadata<openvdb::FloatMetadata>("iso_value")) metaIso = double(m->value());
+    else if (auto md = input->getMetadata<openvdb::DoubleMetadata>("iso_value")) metaIso = md->value();
+    if (metaIso && !std::isfinite(*metaIso)) metaIso.reset();
     if (options.iso) {
         v.iso = *options.iso;
+    } else if (metaIso) {
+        v.iso = *metaIso;
+        v.warnings.push_back("no iso-value given: using the grid's iso_value metadata, " + fmt(v.iso));
     } else if (kind == VolumeKind::LevelSet) {
         v.iso = 0.0;
     } else {

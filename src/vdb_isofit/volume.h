@@ -9,8 +9,10 @@
 ///
 /// - Fog / density volumes (GRID_FOG_VOLUME, and GRID_UNKNOWN/GRID_STAGGERED float grids such as
 ///   converted CT or MRI scans): the material has values ABOVE the iso-value. Without an iso-value the
-///   default is the midpoint of the grid's value range (active values and background), with a warning.
-/// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0.
+///   default is the grid's float/double "iso_value" metadata if it has one (vdb_isofit_synth and
+///   --write-pyramid write it), else the midpoint of the grid's value range (active values and
+///   background); either way with a line in Volume::warnings.
+/// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0 (or the "iso_value" metadata).
 /// - DoubleGrid input is converted to float (phi is a FloatGrid).
 /// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm) are resampled to isotropic voxels at the smallest
 ///   spacing with OpenVDB's trilinear (BoxSampler) grid resampling (tools::resampleToMatch for fog
@@ -45,7 +47,7 @@ enum class VolumeKind
 struct VolumeOptions
 {
     std::string gridName;             ///< grid to read; empty = the first float or double grid in the file
-    std::optional<double> iso;        ///< iso-value in the input's units; empty = 0 (level set) or midpoint (fog)
+    std::optional<double> iso;        ///< iso-value, input units; empty = "iso_value" metadata, else 0 (level set) / midpoint (fog)
     VolumeKind kind = VolumeKind::Auto; ///< override the convention the grid class implies
     bool resampleAnisotropic = true;  ///< resample non-cubic voxels to cubic (false: InputError instead)
     double anisotropyTolerance = 1e-6; ///< relative spread of the voxel spacings still taken as cubic (>= 0)

@@ -1,0 +1,118 @@
+/// @file vdb_io.cpp
+/// Writing the pyramid and distance fields as one .vdb (see vdb_io.h).
+
+#include "vdb_isofit/vdb_io.h"
+
+#include "vdb_isofit/distance.h"
+#include "vdb_isofit/errors.h"
+
+#include <openvdb/io/File.h>
+#include <openvdb/tools/ValueTransformer.h>
+
+#include <tbb/tick_count.h>
+
+#include <filesystem>
+#include <system_error>
+#include <unistd.h>
+
+namespace vdb_isofit {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+void add_meta(openvdb::GridBase& g, const Volume& volume, int level, double iso)
+{
+    g.insertMeta("iso_value", openvdb::FloatMetadata(float(iso)));
+    g.insertMeta("level", openvdb::Int32Metadata(level));
+    g.insertMeta("voxel_size", openvdb::DoubleMetadata(g.voxelSize()[0]));
+    g.insertMeta("source_grid", openvdb::StringMetadata(volume.gridName));
+    g.insertMeta("vdb_isofit_version", openvdb::StringMetadata(VDB_ISOFIT_VERSION));
+}
+
+} // namespace
+
+void check_writable(const std::string& path)
+{
+    if (path.empty()) throw OutputError("no output path given; pass a file name");
+    const fs::path p(path);
+    std::error_code ec;
+    if (fs::is_directory(p, ec))
+        throw OutputError("cannot write " + path + ": it is a directory; pass a file name");
+    const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+    if (!fs::is_directory(dir, ec))
+        throw OutputError("cannot write " + path + ": directory " + dir.string() +
+                          " does not exist; create it or choose another path");
+    if (::access(dir.c_str(), W_OK) != 0)
+        throw OutputError("cannot write " + path + ": no permission to write in " + dir.string() +
+                          "; choose another directory");
+    if (fs::exists(p, ec) && ::access(p.c_str(), W_OK) != 0)
+        throw OutputError("cannot write " + path + ": the existing file is read-only; remove it or choose another path");
+}
+
+WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
+                                const std::vector<openvdb::FloatGrid::Ptr>& levels,
+                                const std::vector<LevelField>& fields)
+{
+    const tbb::tick_count t0 = tbb::tick_count::now();
+    check_writable(path);
+    if (!fields.empty() && fields.size() != levels.size())
+        throw InternalError("write_pyramid: " + std::to_string(levels.size()) + " levels but " +
+                            std::to_string(fields.size()) + " distance fields (a bug)");
+
+    openvdb::GridPtrVec grids;
+    const double s = volume.sign, iso = volume.iso;
+    for (size_t l = 0; l < levels.size(); ++l) {
+        openvdb::FloatGrid::Ptr g = levels[l]->deepCopy();
+        // Back to the input's units: f = iso + s * phi.
+        const float bg = g->background();
+        openvdb::tools::foreach(g->beginValueAll(), [s, iso](const openvdb::FloatGrid::ValueAllIter& it) {
+            it.setValue(float(iso + s * double(*it)));
+        });
+        g->tree().root().setBackground(float(iso + s * double(bg)), false);
+        g->setGridClass(volume.inputClass);
+        g->setName("density_l" + std::to_string(l));
+        add_meta(*g, volume, int(l), iso);
+        grids.push_back(g);
+    }
+    for (size_t l = 0; l < fields.size(); ++l) {
+        openvdb::FloatGrid::ConstPtr d = fields[l].distance;
+        if (!d) {
+            DistanceOptions o;
+            o.method = DistanceMethod::NewtonBand;
+            o.bandVoxels = fields[l].bandWidth > 0 ? fields[l].bandWidth / fields[l].voxelSize : 3.0;
+            d = build_distance_field(fields[l].phi, int(l), o).distance;
+        }
+        openvdb::FloatGrid::Ptr g = d->deepCopy();
+        g->setGridClass(openvdb::GRID_LEVEL_SET);
+        g->setName("distance_l" + std::to_string(l));
+        add_meta(*g, volume, int(l), 0.0);
+        grids.push_back(g);
+    }
+
+    const fs::path p(path);
+    const fs::path tmp = p.string() + ".tmp-" + std::to_string(::getpid());
+    std::error_code ec;
+    try {
+        openvdb::io::File file(tmp.string());
+        openvdb::MetaMap meta;
+        meta.insertMeta("creator", openvdb::StringMetadata(std::string("vdb_isofit ") + VDB_ISOFIT_VERSION));
+        file.write(grids, meta);
+        file.close();
+    } catch (const std::exception& e) {
+        fs::remove(tmp, ec);
+        throw OutputError("cannot write " + path + " (" + e.what() + "); check the disk space and permissions");
+    }
+    fs::rename(tmp, p, ec);
+    if (ec) {
+        fs::remove(tmp, ec);
+        throw OutputError("cannot write " + path + ": rename of the temporary file failed (" + ec.message() + ")");
+    }
+    WritePyramidStats st;
+    st.grids = grids.size();
+    st.bytes = size_t(fs::file_size(p, ec));
+    st.seconds = (tbb::tick_count::now() - t0).seconds();
+    return st;
+}
+
+} // namespace vdb_isofit

@@ -1,0 +1,47 @@
+#pragma once
+/// @file vdb_io.h
+/// .vdb output of the volume hierarchy (`--write-pyramid FILE.vdb`): every pyramid level and every distance
+/// field, each with its world transform and metadata, so that Houdini and Blender open the file and show
+/// the levels lined up.
+///
+/// Grids written, for l = 0..L:
+/// - `density_l<l>`: f^l in the INPUT's units and convention (f = iso + s phi, see volume.h) with the
+///   input's grid class (GRID_FOG_VOLUME / GRID_LEVEL_SET / ...), transform of level l (centred alignment,
+///   pyramid.h). Metadata: iso_value (float), level (int), voxel_size (double, world units),
+///   source_grid (string), vdb_isofit_version (string).
+/// - `distance_l<l>`: d^l in world units, positive outside, GRID_LEVEL_SET, background = band width, same
+///   metadata (iso_value 0). When a level's LevelField has no distance grid (DistanceMethod::Local) the
+///   grid written is the NewtonBand evaluation of the same local estimate on the band.
+/// The file is written to a temporary file in the same directory and renamed: a failure never leaves a
+/// partial output. Blender's default material renders only a grid named `density`; rename in Blender to
+/// view a level.
+
+#include "vdb_isofit/field.h"
+#include "vdb_isofit/volume.h"
+
+#include <openvdb/openvdb.h>
+
+#include <string>
+#include <vector>
+
+namespace vdb_isofit {
+
+struct WritePyramidStats
+{
+    size_t grids = 0;      ///< grids written
+    size_t bytes = 0;      ///< file size
+    double seconds = 0.0;  ///< conversion and writing
+};
+
+/// Write the hierarchy. `levels` are phi^0..phi^L (pyramid.h), `fields` the matching LevelFields (may be
+/// empty: then no distance grids are written). Throws OutputError when the file cannot be written
+/// (directory missing, no permission, disk full), InternalError when levels and fields disagree.
+WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
+                                const std::vector<openvdb::FloatGrid::Ptr>& levels,
+                                const std::vector<LevelField>& fields);
+
+/// Check that `path` can be created (its directory exists and is writable; path is not a directory),
+/// without creating it. Throws OutputError naming the problem. Used to fail before long computations.
+void check_writable(const std::string& path);
+
+} // namespace vdb_isofit
