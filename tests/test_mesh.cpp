@@ -268,3 +268,57 @@ TEST_CASE("validate and adjacency scale to a large mesh", "[mesh]")
     for (int v = 0; v < static_cast<int>(m.vertexCount()); v += 997) CHECK(adj.valence(v) == 6);
     CHECK(mesh_topology(m).genus == 1);
 }
+
+TEST_CASE("mesh_stats on meshes with known shape", "[mesh]")
+{
+    {
+        const MeshStats s = mesh_stats(octahedron());
+        CHECK(s.vertices == 6);
+        CHECK(s.triangles == 8);
+        CHECK(s.edges == 12);
+        CHECK(s.minAngleMeanDegrees == Approx(60.0));
+        CHECK(s.minAngleMinDegrees == Approx(60.0));
+        CHECK(s.shareMinAngleBelow30 == 0.0);
+        REQUIRE(s.valenceHistogram.size() == 5);
+        CHECK(s.valenceHistogram[4] == 6);
+        CHECK(s.shareValence6 == 0.0);
+        CHECK(s.edgeLengthMin == Approx(std::sqrt(2.0)));
+        CHECK(s.edgeLengthMax == Approx(std::sqrt(2.0)));
+        CHECK(s.edgeLengthStddev == Approx(0.0).margin(1e-12));
+    }
+    {
+        // Cube: every triangle is a right isosceles one (45, 45, 90); 12 edges of length 2, 6 diagonals.
+        const MeshStats s = mesh_stats(cube(2.0));
+        CHECK(s.edges == 18);
+        CHECK(s.minAngleMeanDegrees == Approx(45.0));
+        CHECK(s.shareMinAngleBelow30 == 0.0);
+        CHECK(s.edgeLengthMin == Approx(2.0));
+        CHECK(s.edgeLengthMax == Approx(2 * std::sqrt(2.0)));
+        CHECK(s.edgeLengthMean == Approx((12 * 2.0 + 6 * 2 * std::sqrt(2.0)) / 18));
+        size_t sum = 0;
+        for (size_t k = 0; k < s.valenceHistogram.size(); ++k) sum += k * s.valenceHistogram[k];
+        CHECK(sum == 2 * 18);
+    }
+    {
+        // A regular grid torus: every vertex has valence 6.
+        const MeshStats s = mesh_stats(torus(20, 10));
+        CHECK(s.vertices == 200);
+        CHECK(s.shareValence6 == 1.0);
+        CHECK(s.valenceHistogram[6] == 200);
+        CHECK(s.minAngleMinDegrees > 10.0);
+    }
+    {
+        // A sliver: flatten one octahedron vertex towards an edge.
+        Mesh m = octahedron();
+        m.points[4] = Vec3(0.45, 0.45, 0.05);
+        const MeshStats s = mesh_stats(m);
+        CHECK(s.minAngleMinDegrees < 10.0);
+        CHECK(s.shareMinAngleBelow10 > 0.0);
+        CHECK(s.shareMinAngleBelow10 <= s.shareMinAngleBelow20);
+        CHECK(s.shareMinAngleBelow20 <= s.shareMinAngleBelow30);
+        Mesh extra = octahedron();
+        extra.points.push_back(Vec3(9, 9, 9)); // unreferenced: not counted
+        CHECK(mesh_stats(extra).vertices == 6);
+        CHECK(mesh_stats(Mesh()).triangles == 0);
+    }
+}

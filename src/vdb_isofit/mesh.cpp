@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <sstream>
 
@@ -358,6 +359,80 @@ Vec3 triangle_normal(const Mesh& mesh, int t)
     const Vec3 c = cross_of(mesh, mesh.triangles[t]);
     const double len = c.length();
     return len > 0.0 ? c / len : Vec3(0.0);
+}
+
+MeshStats mesh_stats(const Mesh& mesh)
+{
+    MeshStats st;
+    const int n = static_cast<int>(mesh.points.size());
+    st.triangles = mesh.triangles.size();
+    // Angles per triangle.
+    size_t below10 = 0, below20 = 0, below30 = 0, counted = 0;
+    double sumMin = 0, minMin = 180.0;
+    const double toDeg = 180.0 / M_PI;
+    for (const Tri& t : mesh.triangles) {
+        if (!index_ok(t, n)) continue;
+        double smallest = 180.0;
+        for (int i = 0; i < 3; ++i) {
+            const Vec3& p = mesh.points[t[i]];
+            const Vec3 u = mesh.points[t[(i + 1) % 3]] - p, w = mesh.points[t[(i + 2) % 3]] - p;
+            const double d = std::sqrt(u.lengthSqr() * w.lengthSqr());
+            const double a = d > 0 ? std::acos(std::max(-1.0, std::min(1.0, u.dot(w) / d))) * toDeg : 0.0;
+            smallest = std::min(smallest, a);
+        }
+        ++counted;
+        sumMin += smallest;
+        minMin = std::min(minMin, smallest);
+        below10 += smallest < 10.0;
+        below20 += smallest < 20.0;
+        below30 += smallest < 30.0;
+    }
+    if (counted > 0) {
+        st.minAngleMeanDegrees = sumMin / counted;
+        st.minAngleMinDegrees = minMin;
+        st.shareMinAngleBelow10 = double(below10) / counted;
+        st.shareMinAngleBelow20 = double(below20) / counted;
+        st.shareMinAngleBelow30 = double(below30) / counted;
+    }
+    // Distinct edges: valences and lengths.
+    std::vector<EdgeUse> uses;
+    const std::vector<int> offset = bucket_edges(mesh, uses);
+    std::vector<int> valence(n, 0);
+    double sumLen = 0, sumLen2 = 0, minLen = std::numeric_limits<double>::max(), maxLen = 0;
+    for (int v = 0; v < n; ++v) {
+        for (int i = offset[v]; i < offset[v + 1];) {
+            const int w = uses[i].hi;
+            int j = i;
+            while (j < offset[v + 1] && uses[j].hi == w) ++j;
+            ++valence[v];
+            ++valence[w];
+            const double len = (mesh.points[w] - mesh.points[v]).length();
+            sumLen += len;
+            sumLen2 += len * len;
+            minLen = std::min(minLen, len);
+            maxLen = std::max(maxLen, len);
+            ++st.edges;
+            i = j;
+        }
+    }
+    if (st.edges > 0) {
+        st.edgeLengthMin = minLen;
+        st.edgeLengthMax = maxLen;
+        st.edgeLengthMean = sumLen / st.edges;
+        st.edgeLengthStddev =
+            std::sqrt(std::max(0.0, sumLen2 / st.edges - st.edgeLengthMean * st.edgeLengthMean));
+    }
+    size_t six = 0;
+    for (int v = 0; v < n; ++v) {
+        if (valence[v] == 0) continue; // unreferenced (or only in broken triangles)
+        ++st.vertices;
+        if (static_cast<size_t>(valence[v]) >= st.valenceHistogram.size())
+            st.valenceHistogram.resize(valence[v] + 1, 0);
+        ++st.valenceHistogram[valence[v]];
+        six += valence[v] == 6;
+    }
+    if (st.vertices > 0) st.shareValence6 = double(six) / st.vertices;
+    return st;
 }
 
 } // namespace vdb_isofit

@@ -103,4 +103,28 @@ double surface_area(const Mesh& mesh);
 /// Area-weighted unit normal of triangle t (zero vector for a degenerate triangle).
 Vec3 triangle_normal(const Mesh& mesh, int t);
 
+/// Shape statistics of a mesh, for the benchmark, the --stats output and the tests (paper section 4.2
+/// aims at a regular parameterization: valence 6, no sliver triangles).
+struct MeshStats
+{
+    size_t vertices = 0;             ///< vertices used by at least one triangle
+    size_t triangles = 0;
+    size_t edges = 0;                ///< distinct undirected edges
+    double minAngleMeanDegrees = 0;  ///< mean over triangles of the triangle's smallest angle, degrees
+    double minAngleMinDegrees = 0;   ///< smallest angle in the mesh, degrees
+    double shareMinAngleBelow10 = 0; ///< fraction of triangles whose smallest angle is below 10 degrees
+    double shareMinAngleBelow20 = 0; ///< ... below 20 degrees
+    double shareMinAngleBelow30 = 0; ///< ... below 30 degrees
+    std::vector<size_t> valenceHistogram; ///< valenceHistogram[k]: used vertices with k distinct neighbours
+    double shareValence6 = 0;        ///< fraction of used vertices with valence 6
+    double edgeLengthMin = 0;        ///< world units
+    double edgeLengthMax = 0;        ///< world units
+    double edgeLengthMean = 0;       ///< world units
+    double edgeLengthStddev = 0;     ///< world units (population standard deviation)
+};
+
+/// Compute MeshStats. Works on any mesh (no manifoldness needed; degenerate triangles count as angle 0).
+/// Cost O(triangles), serial.
+MeshStats mesh_stats(const Mesh& mesh);
+
 } // namespace vdb_isofit
