@@ -4,11 +4,13 @@
 #include "vdb_isofit/fit.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/volume.h"
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <iomanip>
 #include <sstream>
 #include <string>
 
@@ -48,6 +50,14 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
 
 /// The pipeline's own invariant check: topology only (closed, manifold, oriented). Geometric folds are
 /// reported by the tests and the stats, not turned into a failure of a long run.
+double mean_edge_length(const Mesh& m)
+{
+    double sum = 0.0;
+    for (const Tri& t : m.triangles)
+        for (int e = 0; e < 3; ++e) sum += (m.points[t[e]] - m.points[t[(e + 1) % 3]]).length();
+    return m.triangles.empty() ? 0.0 : sum / (3.0 * double(m.triangles.size()));
+}
+
 void check_mesh(const Hierarchy& h, const char* where)
 {
     ValidateOptions vo;
@@ -73,6 +83,7 @@ void check_options(const FitOptions& o)
     if (o.epsilon == 0.0 && !(o.epsilonVoxels > 0.0))
         throw OptionError("epsilon in voxels must be > 0, got " + std::to_string(o.epsilonVoxels));
     if (!(o.coarseEpsilonScale > 0.0)) throw OptionError("coarse epsilon scale must be > 0");
+    if (o.minUniformSteps < 0) throw OptionError("minimum uniform steps must be >= 0");
     if (o.roundsPerLevel < 0 || o.adaptiveRounds < 0 || o.roundsAfterRefine < 0)
         throw OptionError("fit round counts must be >= 0");
     if (!(o.minEdgeVoxels >= 0.0)) throw OptionError("minimum edge must be >= 0 voxels");
@@ -109,6 +120,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     };
 
     // Coarse-to-fine: fit at level l, then refine against it. With a single level, start at 0.
+    int uniformDone = 0;
     for (int l = std::max(0, L - 1); l >= 0; --l) {
         const auto t0 = Clock::now();
         const LevelField& f = levels[l];
@@ -118,12 +130,35 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.trianglesIn = h.mesh().triangleCount();
         fit_rounds(h, f, o.roundsPerLevel, o, ls);
 
+        if (l == 0) {
+            // Uniform steps the coarse levels did not supply (e.g. a two-level pyramid of a thin object):
+            // they make the interior regular (new vertices have valence 6) before the adaptive pass.
+            while (uniformDone < o.minUniformSteps && mean_edge_length(h.mesh()) >= 2.0 * minEdge &&
+                   4 * h.mesh().triangleCount() <= o.maxTriangles) {
+                const RefineStats rs = refine(h, f, refine_options(0, true));
+                check_mesh(h, "fit: after a uniform step at level 0");
+                ++uniformDone;
+                ls.uniform = true;
+                ls.refineMarked = rs.marked;
+                ls.trianglesOut = h.mesh().triangleCount();
+                ls.verticesOut = h.mesh().vertexCount();
+                ls.seconds = seconds_since(t0);
+                say(o, level_line(ls, L, h, "fitted, uniform step"));
+                stats.perLevel.push_back(ls);
+                ls = LevelStats();
+                ls.level = 0;
+                ls.voxelSize = f.voxelSize;
+                ls.trianglesIn = h.mesh().triangleCount();
+                fit_rounds(h, f, o.roundsAfterRefine, o, ls);
+            }
+        }
         const bool uniform = l >= 1 && o.uniformCoarseLevels;
         const size_t T = h.mesh().triangleCount();
         if (uniform && 4 * T > o.maxTriangles) {
             stats.warnings.push_back("level " + std::to_string(l) + ": uniform step skipped (triangle limit)");
         } else {
             const RefineStats rs = refine(h, f, refine_options(l, uniform));
+            uniformDone += uniform ? 1 : 0;
             ls.uniform = uniform;
             ls.refineMarked = rs.marked;
             ls.refineBlocked = rs.blockedByMinEdge;
@@ -243,6 +278,110 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
     stats.valence6 = m.vertexCount() ? double(six) / double(m.vertexCount()) : 0.0;
     stats.minAngleMin = m.triangleCount() ? minAngle : 0.0;
     stats.minAngleMean = m.triangleCount() ? sumMin / double(m.triangleCount()) : 0.0;
+}
+
+static std::vector<LevelField> make_level_fields(const Pyramid& pyramid, const ExtractOptions& o, double h0)
+{
+    std::vector<LevelField> fields;
+    for (size_t l = 0; l < pyramid.levels.size(); ++l) {
+        LevelField f;
+        f.level = int(l);
+        f.voxelSize = std::ldexp(h0, int(l));
+        f.phi = pyramid.levels[l];
+        // d^l: the sampler's local distance (Newton walk to the surface of trilinear phi^l) until the
+        // narrow-band distance grids are wired in; exact to first order within the band.
+        f.distance = nullptr;
+        f.bandWidth = o.distanceBandVoxels * f.voxelSize;
+        fields.push_back(f);
+    }
+    return fields;
+}
+
+FitResult extract(const Volume& volume, const ExtractOptions& o)
+{
+    const auto tStart = Clock::now();
+    check_options(o.fit);
+    if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
+    if (!(o.distanceBandVoxels > 0.0)) throw OptionError("distance band must be > 0 voxels");
+    if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
+    FitResult res;
+    FitStats& st = res.stats;
+    st.input = volume.path;
+    st.grid = volume.gridName;
+    st.kind = volume.kind == VolumeKind::LevelSet ? "level set" : "fog";
+    st.iso = volume.iso;
+    st.secondsRead = volume.secondsRead;
+    st.secondsPrepare = volume.secondsPrepare;
+    st.warnings = volume.warnings;
+    const double h0 = volume.voxelSize;
+    const FitOptions& fo = o.fit;
+
+    auto t0 = Clock::now();
+    const Pyramid pyr = build_pyramid(volume.phi, o.pyramid);
+    st.secondsPyramid = seconds_since(t0);
+    st.levels = int(pyr.levels.size());
+    st.levelReason = pyr.stats.reason;
+    st.activeVoxels = pyr.stats.activeVoxels;
+    st.voxelSize = pyr.stats.voxelSize;
+    const int L = st.levels - 1;
+    {
+        std::ostringstream s;
+        s << "pyramid: " << st.levels << " levels (" << st.levelReason << "), " << std::fixed
+          << std::setprecision(3) << st.secondsPyramid << " s";
+        say(fo, s.str());
+    }
+
+    t0 = Clock::now();
+    const std::vector<LevelField> fields = make_level_fields(pyr, o, h0);
+    st.secondsDistance = seconds_since(t0);
+
+    t0 = Clock::now();
+    BaseMeshStats bs;
+    Mesh base = extract_base_mesh(*pyr.levels.back(), o.baseMesh, &bs);
+    st.secondsBaseMesh = seconds_since(t0);
+    if (base.triangles.empty())
+        throw NoSurfaceError("the iso-surface is empty at the coarsest level " + std::to_string(L) +
+                             " (try fewer --levels or another --iso)");
+    st.baseTrianglesRaw = base.triangleCount();
+
+    t0 = Clock::now();
+    DecimateOptions dopt = o.decimate;
+    dopt.alpha = o.alpha;
+    dopt.voxelSize = fields.back().voxelSize;
+    decimate(base, dopt);
+    st.secondsDecimate = seconds_since(t0);
+    st.baseTrianglesDecimated = base.triangleCount();
+    st.decimationReduction =
+        st.baseTrianglesRaw ? 1.0 - double(st.baseTrianglesDecimated) / double(st.baseTrianglesRaw) : 0.0;
+
+    if (o.improveBaseMesh) {
+        t0 = Clock::now();
+        improve_base_mesh(base, *pyr.levels.back(), o.improve);
+        st.secondsImprove = seconds_since(t0);
+    }
+    require_valid(base, "extract: base mesh", ValidateOptions{1e-12, 180.0, false});
+    st.baseTriangles = base.triangleCount();
+    st.baseVertices = base.vertexCount();
+    {
+        std::ostringstream s;
+        s << "base mesh: level " << L << ", " << st.baseTrianglesRaw << " triangles, " << st.baseTrianglesDecimated
+          << " after decimation (" << std::fixed << std::setprecision(1) << 100.0 * st.decimationReduction
+          << "% fewer), " << st.baseTriangles << " after improvement, " << std::setprecision(3)
+          << st.secondsBaseMesh + st.secondsDecimate + st.secondsImprove << " s";
+        say(fo, s.str());
+    }
+    res.baseMesh = base;
+    res.baseMesh.vertexLevel.assign(base.vertexCount(), 0);
+
+    t0 = Clock::now();
+    Hierarchy h(base);
+    fit_hierarchy(h, fields, fo, st);
+    st.secondsFit = seconds_since(t0);
+
+    measure_output(h, fields[0], st.epsilonWorld, st);
+    res.mesh = h.mesh();
+    st.secondsTotal = seconds_since(tStart) + st.secondsRead + st.secondsPrepare;
+    return res;
 }
 
 } // namespace vdb_isofit

@@ -15,10 +15,13 @@
 /// Deterministic: every stage is (see project.h, relax.h, refine.h, hierarchy.h), so the output is the same
 /// for any thread count.
 
+#include "vdb_isofit/base_mesh.h"
+#include "vdb_isofit/decimate.h"
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/hierarchy.h"
 #include "vdb_isofit/mesh.h"
 #include "vdb_isofit/project.h"
+#include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/refine.h"
 #include "vdb_isofit/relax.h"
 
@@ -37,6 +40,10 @@ struct FitOptions
     double epsilonVoxels = 0.2;   ///< refinement tolerance, voxels of level 0, used when epsilon == 0; > 0
     double coarseEpsilonScale = 1.0; ///< adaptive coarse levels: epsilon_l = scale * 2^l * epsilon, > 0
     bool uniformCoarseLevels = true; ///< levels l >= 1 refine uniformly (paper Fig. 1); false: adaptively
+    int minUniformSteps = 2;      ///< uniform red steps in all, at least (>= 0): those the coarse levels do not
+                                  ///< supply are done at level 0 before its adaptive pass, while the mean
+                                  ///< edge stays >= 2 * minEdgeVoxels (a regular, valence-6 interior;
+                                  ///< 2 measured: >= 98% valence 6, edges ~1 voxel of level 0)
     int roundsPerLevel = 3;       ///< (relax, project) rounds after the first projection at each level, >= 0
     int adaptiveRounds = 3;       ///< extra adaptive refinement rounds at level 0 after its first pass, >= 0
     int roundsAfterRefine = 2;    ///< (relax, project) rounds after each level-0 adaptive pass, >= 0
@@ -116,6 +123,32 @@ struct FitStats
     double secondsFinal = 0.0, secondsTotal = 0.0;
     std::vector<std::string> warnings;
 };
+
+/// Options of the whole pipeline (extract()).
+struct ExtractOptions
+{
+    PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
+    double distanceBandVoxels = 3.0; ///< |d^l| is trusted up to this many voxels of level l, > 0
+    BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h
+    double alpha = 0.5;           ///< decimation threshold alpha * 2^L h (paper: 0.5), voxels of level L, > 0
+    DecimateOptions decimate;     ///< see decimate.h (alpha and voxelSize are set from the fields above)
+    bool improveBaseMesh = true;  ///< flips/remeshing/smoothing of the base mesh (beyond the paper)
+    ImproveOptions improve;       ///< see decimate.h
+    FitOptions fit;               ///< the level schedule (and the progress callback)
+};
+
+/// The output of extract().
+struct FitResult
+{
+    Mesh mesh;      ///< the fitted leaf mesh: closed, oriented outward, vertexLevel = creation level
+    Mesh baseMesh;  ///< the base mesh the hierarchy was built on (after decimation and improvement)
+    FitStats stats;
+};
+
+/// The whole pipeline on a normalized volume (volume.h): pyramid, distances, base mesh, decimation,
+/// base-mesh improvement, the level schedule and the output measurement. Throws OptionError,
+/// NoSurfaceError (no surface at the coarsest level), InternalError (a bug).
+FitResult extract(const Volume& volume, const ExtractOptions& options = {});
 
 /// Run the schedule on `hierarchy` (its mesh starts near S^L of levels.back()); levels[l] is level l.
 /// With a single level, it fits at level 0 only (projection, rounds, adaptive refinement).
