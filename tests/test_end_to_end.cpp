@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <map>
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
@@ -233,4 +234,38 @@ TEST_CASE("explore: print stats of the analytic shapes", "[.explore]")
                       << " face err mean " << mce.mean << " max " << mce.max << "\n"
                       << stats_json(r.stats) << std::endl;
         }
+}
+
+TEST_CASE("explore: a .vdb file from D_FILE", "[.explorefile]")
+{
+    const char* path = std::getenv("D_FILE");
+    REQUIRE(path);
+    ExtractOptions opt;
+    if (const char* e = std::getenv("D_MINU")) opt.fit.minUniformSteps = std::atoi(e);
+    if (const char* e = std::getenv("D_EPS")) opt.fit.epsilonVoxels = std::atof(e);
+    opt.fit.progress = [](const std::string& s) { std::cerr << s << std::endl; };
+    const Volume vol = read_volume(path);
+    const FitResult r = extract(vol, opt);
+    const ValidationReport rep = validate(r.mesh);
+    std::cout << "valid " << rep.ok() << " " << rep.message << "\n" << stats_json(r.stats) << std::endl;
+    if (std::getenv("D_DEBUG")) {
+        const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();
+        const Vec3 c = vol.phi->indexToWorld(bb.getCenter());
+        LevelField f0;
+        f0.phi = vol.phi;
+        f0.voxelSize = vol.voxelSize;
+        f0.bandWidth = 3;
+        const LevelField::Sampler smp(f0);
+        int shown = 0;
+        std::map<int, int> hist;
+        for (size_t v = 0; v < r.mesh.vertexCount(); ++v) {
+            const Vec3 p = r.mesh.points[v];
+            const double d = smp.distance(p);
+            hist[int(std::round((p - c).length()))]++;
+            if (std::abs(d) > 0.5 && shown++ < 20)
+                std::cout << "off v" << v << " lvl " << r.mesh.vertexLevel[v] << " r " << (p - c).length() << " d " << d
+                          << " phi " << smp.phi(p) << "\n";
+        }
+        for (auto& kv : hist) std::cout << "r " << kv.first << ": " << kv.second << "\n";
+    }
 }

@@ -213,3 +213,25 @@ TEST_CASE("projection options are checked", "[project]")
     o.maxDistanceVoxels = -1;
     CHECK_THROWS_AS(project(m, f, o), OptionError);
 }
+
+TEST_CASE("a misleading distance gradient falls back to the opposite direction", "[project]")
+{
+    // phi: sphere of radius 10; d^l deliberately wrong: its gradient points inwards everywhere (as noise in
+    // a flat region of a scan can make it). Outside vertices are then classified (d) and find nothing
+    // along +n; the opposite search must find the sphere, and without it they fail.
+    LevelField f = sphere_field(10.0, 1.0);
+    auto wrong = openvdb::tools::createLevelSetSphere<openvdb::FloatGrid>(10.0f, openvdb::Vec3f(0.0f), 1.0f, 6.0f);
+    for (auto it = wrong->tree().beginValueAll(); it; ++it) it.setValue(-*it);
+    f.distance = wrong;
+    Mesh m = icosphere(2, 12.0);
+    Mesh copy = m;
+    const ProjectStats st = project(m, f);
+    CHECK(st.cases[3] == m.vertexCount());
+    CHECK(st.oppositeDirection == m.vertexCount());
+    CHECK(st.failed == 0);
+    CHECK(max_radius_error(m, 10.0) < 0.04);
+    ProjectOptions strict;
+    strict.tryOppositeDirection = false;
+    const ProjectStats st2 = project(copy, f, strict);
+    CHECK(st2.failed == copy.vertexCount());
+}

@@ -36,6 +36,7 @@ struct VertexResult
     double move = 0.0;
     signed char kase = -1; // 0..3 for (a)..(d); -1 not considered
     bool failed = false;
+    bool fallback = false; // found only in the opposite direction
 };
 
 /// March from p along dir (unit) up to tMax in steps dt; return true and the crossing in `out` when a
@@ -107,6 +108,7 @@ void ProjectStats::accumulate(const ProjectStats& o)
     failed += o.failed;
     for (int i = 0; i < 4; ++i) cases[i] += o.cases[i];
     curvatureNormals += o.curvatureNormals;
+    oppositeDirection += o.oppositeDirection;
     maxMove = std::max(maxMove, o.maxMove);
 }
 
@@ -227,7 +229,15 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
             const Vec3 dir = alongNormal ? nv : -nv;
             Vec3 q;
             // Along +n the right sheet is crossed from inside to outside (rising phi), along -n falling.
-            if (find_crossing(smp, p, dir, alongNormal, dt, tMax, tol, options.maxRefineIterations, q)) {
+            bool found = find_crossing(smp, p, dir, alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
+            if (!found && options.tryOppositeDirection) {
+                // The case choice rests on the sign of <n, g>, and g is noise where phi is flat (air or
+                // material far from S^l in a noisy scan): look the other way along the normal line, still
+                // for a crossing whose orientation agrees with n.
+                found = find_crossing(smp, p, -dir, !alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
+                res.fallback = found;
+            }
+            if (found) {
                 res.pos = q;
                 res.move = (q - p).length();
             } else {
@@ -245,6 +255,7 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
         const size_t v = subset ? size_t((*subset)[i]) : i;
         const VertexResult& res = results[i];
         if (res.kase >= 0) ++st.cases[int(res.kase)];
+        if (res.fallback) ++st.oppositeDirection;
         if (res.failed) {
             ++st.failed;
             continue;

@@ -15,8 +15,10 @@
 /// "check with the sign of <n|g>" for case (d).
 /// The ray is marched in steps of a fraction of a voxel of level l up to a bound; a bracketed crossing is
 /// refined by the Illinois variant of regula falsi on the trilinear phi^l until the bracket is below a
-/// tolerance (default 1e-4 voxel). A vertex with no crossing within the bound stays where it is and is
-/// counted as failed.
+/// tolerance (default 1e-4 voxel). When the chosen direction finds nothing within the bound, the other
+/// direction is searched for a crossing of the same orientation (the case choice depends on grad d^l, which
+/// is noise where phi^l is flat, e.g. in the air of a noisy scan). A vertex with no crossing either way
+/// stays where it is and is counted as failed.
 ///
 /// Parallel over vertices (TBB); new positions go to a second buffer, then replace the old ones, so the
 /// result does not depend on the thread count. Cost: O(vertices * bound/step) trilinear samples.
@@ -49,6 +51,7 @@ struct ProjectOptions
     double maxDistanceVoxels = 4.0;  ///< search bound along the ray, voxels of level l, > 0
     double toleranceVoxels = 1e-4;   ///< final bracket width on the ray, voxels of level l, (0, 0.01]
     int maxRefineIterations = 100;   ///< cap on regula-falsi iterations per vertex, >= 1
+    bool tryOppositeDirection = true; ///< no crossing in the chosen direction: search the other way too
     NormalOptions normals;           ///< how n_v is computed
 };
 
@@ -59,6 +62,7 @@ struct ProjectStats
     size_t failed = 0;      ///< vertices that found no crossing within the bound (left in place)
     size_t cases[4] = {0, 0, 0, 0}; ///< how many vertices fell into cases (a), (b), (c), (d) of Fig. 7
     size_t curvatureNormals = 0;    ///< vertices whose normal was the curvature normal (else face normal)
+    size_t oppositeDirection = 0;   ///< vertices found only by the search opposite to the case choice
     double maxMove = 0.0;   ///< largest displacement, world units
     double meanMove = 0.0;  ///< mean displacement over projected vertices, world units
 
