@@ -280,30 +280,40 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
     stats.minAngleMean = m.triangleCount() ? sumMin / double(m.triangleCount()) : 0.0;
 }
 
-static std::vector<LevelField> make_level_fields(const Pyramid& pyramid, const ExtractOptions& o, double h0)
+FitResult extract(const Volume& volume, const ExtractOptions& o)
 {
-    std::vector<LevelField> fields;
-    for (size_t l = 0; l < pyramid.levels.size(); ++l) {
-        LevelField f;
-        f.level = int(l);
-        f.voxelSize = std::ldexp(h0, int(l));
-        f.phi = pyramid.levels[l];
-        // d^l: the sampler's local distance (Newton walk to the surface of trilinear phi^l) until the
-        // narrow-band distance grids are wired in; exact to first order within the band.
-        f.distance = nullptr;
-        f.bandWidth = o.distanceBandVoxels * f.voxelSize;
-        fields.push_back(f);
+    check_options(o.fit);
+    if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
+    if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
+    const auto t0 = Clock::now();
+    const Pyramid pyr = build_pyramid(volume.phi, o.pyramid);
+    const double secondsPyramid = seconds_since(t0);
+    {
+        std::ostringstream s;
+        s << "pyramid: " << pyr.stats.levels << " levels (" << pyr.stats.reason << "), " << std::fixed
+          << std::setprecision(3) << secondsPyramid << " s";
+        say(o.fit, s.str());
     }
-    return fields;
+    const auto t1 = Clock::now();
+    DistanceStats ds;
+    const std::vector<LevelField> fields = build_distance_fields(pyr.levels, o.distance, &ds);
+    const double secondsDistance = seconds_since(t1);
+    FitResult res = extract(volume, pyr, fields, o);
+    res.stats.secondsPyramid = secondsPyramid;
+    res.stats.secondsDistance = secondsDistance;
+    res.stats.secondsTotal += secondsPyramid + secondsDistance;
+    return res;
 }
 
-FitResult extract(const Volume& volume, const ExtractOptions& o)
+FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
+                  const ExtractOptions& o)
 {
     const auto tStart = Clock::now();
     check_options(o.fit);
     if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
-    if (!(o.distanceBandVoxels > 0.0)) throw OptionError("distance band must be > 0 voxels");
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
+    if (fields.empty() || fields.size() != pyr.levels.size())
+        throw InternalError("extract: distance fields do not match the pyramid (a bug)");
     FitResult res;
     FitStats& st = res.stats;
     st.input = volume.path;
@@ -313,29 +323,15 @@ FitResult extract(const Volume& volume, const ExtractOptions& o)
     st.secondsRead = volume.secondsRead;
     st.secondsPrepare = volume.secondsPrepare;
     st.warnings = volume.warnings;
-    const double h0 = volume.voxelSize;
     const FitOptions& fo = o.fit;
-
-    auto t0 = Clock::now();
-    const Pyramid pyr = build_pyramid(volume.phi, o.pyramid);
-    st.secondsPyramid = seconds_since(t0);
     st.levels = int(pyr.levels.size());
     st.levelReason = pyr.stats.reason;
     st.activeVoxels = pyr.stats.activeVoxels;
     st.voxelSize = pyr.stats.voxelSize;
+    st.secondsPyramid = pyr.stats.seconds;
     const int L = st.levels - 1;
-    {
-        std::ostringstream s;
-        s << "pyramid: " << st.levels << " levels (" << st.levelReason << "), " << std::fixed
-          << std::setprecision(3) << st.secondsPyramid << " s";
-        say(fo, s.str());
-    }
 
-    t0 = Clock::now();
-    const std::vector<LevelField> fields = make_level_fields(pyr, o, h0);
-    st.secondsDistance = seconds_since(t0);
-
-    t0 = Clock::now();
+    auto t0 = Clock::now();
     BaseMeshStats bs;
     Mesh base = extract_base_mesh(*pyr.levels.back(), o.baseMesh, &bs);
     st.secondsBaseMesh = seconds_since(t0);

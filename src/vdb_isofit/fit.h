@@ -17,6 +17,7 @@
 
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/decimate.h"
+#include "vdb_isofit/distance.h"
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/hierarchy.h"
 #include "vdb_isofit/mesh.h"
@@ -128,7 +129,7 @@ struct FitStats
 struct ExtractOptions
 {
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
-    double distanceBandVoxels = 3.0; ///< |d^l| is trusted up to this many voxels of level l, > 0
+    DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
     BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h
     double alpha = 0.5;           ///< decimation threshold alpha * 2^L h (paper: 0.5), voxels of level L, > 0
     DecimateOptions decimate;     ///< see decimate.h (alpha and voxelSize are set from the fields above)
@@ -149,6 +150,11 @@ struct FitResult
 /// base-mesh improvement, the level schedule and the output measurement. Throws OptionError,
 /// NoSurfaceError (no surface at the coarsest level), InternalError (a bug).
 FitResult extract(const Volume& volume, const ExtractOptions& options = {});
+
+/// The same on a pyramid and distance fields the caller already built (the CLI does, to report and write
+/// them); options.pyramid and options.distance are then not used. fields[l] must be level l of pyramid.
+FitResult extract(const Volume& volume, const Pyramid& pyramid, const std::vector<LevelField>& fields,
+                  const ExtractOptions& options = {});
 
 /// Run the schedule on `hierarchy` (its mesh starts near S^L of levels.back()); levels[l] is level l.
 /// With a single level, it fits at level 0 only (projection, rounds, adaptive refinement).
