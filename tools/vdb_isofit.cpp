@@ -1,13 +1,284 @@
-// vdb_isofit CLI — placeholder until the foundation stages land (see issue 2/3).
+// vdb_isofit: OpenVDB volume -> semi-regular triangle mesh of an iso-surface (Wood/Kobbelt-style
+// hierarchical fitting, see README). A thin CLI: one options struct, argument parsing, progress on stderr,
+// and one try/catch that turns an exception into one stderr line and an exit status
+// (0 ok, 2 usage error, 1 any other error). No algorithm lives here.
+#include "vdb_isofit/distance.h"
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/fit.h"
+#include "vdb_isofit/pyramid.h"
+#include "vdb_isofit/stats.h"
+#include "vdb_isofit/vdb_io.h"
+#include "vdb_isofit/volume.h"
+
+#include <openvdb/openvdb.h>
+#include <tbb/global_control.h>
+#include <tbb/tick_count.h>
+
+#include <cmath>
 #include <cstdio>
-#include <cstring>
+#include <cstdlib>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <sstream>
+#include <string>
+
+namespace {
+
+const char* kUsage =
+    "usage: vdb_isofit INPUT.vdb [-o OUT.{ply,obj,off}] [options]\n"
+    "\n"
+    "Extract the iso-surface of a volume as a semi-regular triangle mesh (hierarchical fitting on a\n"
+    "max-dilation pyramid of the volume).\n"
+    "\n"
+    "options:\n"
+    "  -o, --output FILE        mesh to write: .ply (binary), .obj or .off\n"
+    "  --grid NAME              grid to read (default: the first float or double grid)\n"
+    "  --iso V                  iso-value in the grid's units (default: the grid's iso_value metadata,\n"
+    "                           else 0 for level sets and the midpoint of the value range for fog volumes)\n"
+    "  --levels N               pyramid levels incl. the input (default 0 = automatic, with a topology guard)\n"
+    "  --epsilon E              refinement tolerance in world units\n"
+    "  --epsilon-voxels E       refinement tolerance in voxels of the input (default 0.2)\n"
+    "  --alpha A                short-edge threshold of the base-mesh decimation, x voxel size (default 0.5)\n"
+    "  --threads N              worker threads (default: all cores)\n"
+    "  --stats FILE.json        write statistics (levels, counts, seconds per stage, error)\n"
+    "  --write-pyramid FILE.vdb write every pyramid level and distance field (density_l*, distance_l*)\n"
+    "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
+    "  --quiet                  no progress on stderr\n"
+    "  --help                   this text\n"
+    "  --version                print the version\n"
+    "\n"
+    "examples:\n"
+    "  vdb_isofit scan.vdb -o scan.ply --iso 500\n"
+    "  vdb_isofit bunny_ls.vdb -o bunny.obj --epsilon-voxels 0.1 --stats bunny.json\n"
+    "  vdb_isofit ct.vdb --grid density --iso 1200 --levels 4 --write-pyramid ct_levels.vdb\n"
+    "\n"
+    "exit status: 0 success, 2 usage error, 1 any other error (one line on stderr; no output file).\n";
+
+struct UsageError : std::runtime_error
+{
+    using std::runtime_error::runtime_error;
+};
+
+/// Every option of the CLI (issue 3), parsed once.
+struct CliOptions
+{
+    std::string input;
+    std::string output;                 ///< -o; empty = no mesh
+    std::string grid;                   ///< --grid
+    std::optional<double> iso;          ///< --iso, input units
+    int levels = 0;                     ///< --levels, 0 = automatic
+    std::optional<double> epsilon;      ///< --epsilon, world units
+    std::optional<double> epsilonVoxels; ///< --epsilon-voxels, voxels of level 0
+    double alpha = 0.5;                 ///< --alpha, x voxel size of the coarsest level
+    int threads = 0;                    ///< --threads, 0 = all
+    std::string stats;                  ///< --stats FILE.json
+    std::string writePyramid;           ///< --write-pyramid FILE.vdb
+    std::string baseMesh;               ///< --base-mesh FILE
+    bool quiet = false;
+    bool help = false;
+    bool version = false;
+};
+
+double parse_number(const std::string& opt, const std::string& v)
+{
+    char* end = nullptr;
+    const double x = std::strtod(v.c_str(), &end);
+    if (v.empty() || end == v.c_str() || *end != '\0' || !std::isfinite(x))
+        throw UsageError(opt + " needs a number, not '" + v + "'");
+    return x;
+}
+
+int parse_int(const std::string& opt, const std::string& v, int lo, int hi)
+{
+    const double x = parse_number(opt, v);
+    if (x != std::floor(x) || x < lo || x > hi)
+        throw UsageError(opt + " needs an integer in " + std::to_string(lo) + ".." + std::to_string(hi) + ", not '" +
+                         v + "'");
+    return int(x);
+}
+
+bool has_mesh_extension(const std::string& path)
+{
+    const auto dot = path.rfind('.');
+    if (dot == std::string::npos) return false;
+    std::string ext = path.substr(dot + 1);
+    for (auto& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return ext == "ply" || ext == "obj" || ext == "off";
+}
+
+CliOptions parse_args(int argc, char* argv[])
+{
+    CliOptions o;
+    for (int i = 1; i < argc; ++i) {
+        const std::string arg = argv[i];
+        auto value = [&]() -> std::string {
+            if (i + 1 >= argc) throw UsageError(arg + " needs a value");
+            return argv[++i];
+        };
+        if (arg == "--help" || arg == "-h") o.help = true;
+        else if (arg == "--version") o.version = true;
+        else if (arg == "-o" || arg == "--output") o.output = value();
+        else if (arg == "--grid") o.grid = value();
+        else if (arg == "--iso") o.iso = parse_number(arg, value());
+        else if (arg == "--levels") o.levels = parse_int(arg, value(), 0, 16);
+        else if (arg == "--epsilon") o.epsilon = parse_number(arg, value());
+        else if (arg == "--epsilon-voxels") o.epsilonVoxels = parse_number(arg, value());
+        else if (arg == "--alpha") o.alpha = parse_number(arg, value());
+        else if (arg == "--threads") o.threads = parse_int(arg, value(), 1, 1024);
+        else if (arg == "--stats") o.stats = value();
+        else if (arg == "--write-pyramid") o.writePyramid = value();
+        else if (arg == "--base-mesh") o.baseMesh = value();
+        else if (arg == "--quiet" || arg == "-q") o.quiet = true;
+        else if (arg.size() > 1 && arg[0] == '-') throw UsageError("unknown option " + arg);
+        else if (o.input.empty()) o.input = arg;
+        else throw UsageError("more than one input given ('" + o.input + "' and '" + arg + "')");
+    }
+    if (o.help || o.version) return o;
+    if (o.input.empty()) throw UsageError("no input given: pass INPUT.vdb");
+    if (o.epsilon && o.epsilonVoxels) throw UsageError("give --epsilon or --epsilon-voxels, not both");
+    if (o.epsilon && !(*o.epsilon > 0)) throw UsageError("--epsilon needs a value > 0");
+    if (o.epsilonVoxels && !(*o.epsilonVoxels > 0)) throw UsageError("--epsilon-voxels needs a value > 0");
+    if (!(o.alpha > 0 && o.alpha <= 2)) throw UsageError("--alpha needs a value in (0, 2]");
+    if (!o.output.empty() && !has_mesh_extension(o.output))
+        throw UsageError("-o needs a .ply, .obj or .off file name, not '" + o.output + "'");
+    if (!o.baseMesh.empty() && !has_mesh_extension(o.baseMesh))
+        throw UsageError("--base-mesh needs a .ply, .obj or .off file name, not '" + o.baseMesh + "'");
+    if (!o.baseMesh.empty() && o.output.empty()) throw UsageError("--base-mesh needs -o (the fitting run)");
+    return o;
+}
+
+/// Progress lines on stderr (unless --quiet).
+struct Progress
+{
+    bool quiet = false;
+    void operator()(const std::string& line) const
+    {
+        if (!quiet) std::cerr << "vdb_isofit: " << line << "\n";
+    }
+};
+
+std::string fixed(double v, int digits = 3)
+{
+    std::ostringstream os;
+    os.setf(std::ios::fixed);
+    os.precision(digits);
+    os << v;
+    return os.str();
+}
+
+int run(const CliOptions& o)
+{
+    using namespace vdb_isofit;
+    const tbb::tick_count t0 = tbb::tick_count::now();
+    const Progress progress{o.quiet};
+    std::unique_ptr<tbb::global_control> threads;
+    if (o.threads > 0)
+        threads = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, size_t(o.threads));
+
+    // Fail before any long computation when an output cannot be written.
+    for (const std::string* out : {&o.output, &o.stats, &o.writePyramid, &o.baseMesh})
+        if (!out->empty()) check_writable(*out);
+    if (!o.output.empty())
+        // The fitting pipeline (issue 3, fit.h extract()) is wired in here when it lands.
+        throw Error("meshing (-o) is not available yet: the fitting pipeline is not wired into this build; run "
+                    "without -o to compute the volume hierarchy (add --write-pyramid FILE.vdb to inspect it)");
+
+    // 1. Input.
+    VolumeOptions vo;
+    vo.gridName = o.grid;
+    vo.iso = o.iso;
+    const Volume vol = read_volume(o.input, vo);
+    for (const auto& w : vol.warnings) progress("warning: " + w);
+    const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();
+    progress("read " + o.input + ": grid '" + vol.gridName + "' [" + vol.inputValueType + "], " +
+             (vol.kind == VolumeKind::LevelSet ? "level set" : "fog") + ", iso " + fixed(vol.iso, 4) +
+             ", voxel " + fixed(vol.voxelSize, 4) + ", " + std::to_string(bb.dim().x()) + "x" +
+             std::to_string(bb.dim().y()) + "x" + std::to_string(bb.dim().z()) + ", " +
+             std::to_string(vol.activeVoxels) + " active voxels; read " + fixed(vol.secondsRead) + " s, prepare " +
+             fixed(vol.secondsPrepare) + " s");
+
+    // 2. Pyramid.
+    PyramidOptions po;
+    po.levels = o.levels;
+    const Pyramid pyr = build_pyramid(vol.phi, po);
+    progress("pyramid: " + std::to_string(pyr.stats.levels) + " level(s) (" + pyr.stats.reason + "), " +
+             fixed(pyr.stats.seconds) + " s (topology guard " + fixed(pyr.stats.secondsGuard) + " s)");
+    for (int l = 0; l < pyr.stats.levels; ++l)
+        progress("  level " + std::to_string(l) + " of " + std::to_string(pyr.stats.levels - 1) + ": voxel " +
+                 fixed(pyr.stats.voxelSize[l], 4) + ", " + std::to_string(pyr.stats.activeVoxels[l]) +
+                 " active voxels");
+
+    // 3. Distance fields.
+    DistanceOptions dopt;
+    DistanceStats ds;
+    const std::vector<LevelField> fields = build_distance_fields(pyr.levels, dopt, &ds);
+    progress("distance fields: method " + ds.method + ", band " + fixed(dopt.bandVoxels, 1) + " voxels, " +
+             fixed(ds.secondsTotal) + " s");
+
+    // 4. Outputs of the volume stages.
+    if (!o.writePyramid.empty()) {
+        const WritePyramidStats ws = write_pyramid(o.writePyramid, vol, pyr.levels, fields);
+        progress("wrote " + o.writePyramid + ": " + std::to_string(ws.grids) + " grids, " +
+                 std::to_string(ws.bytes) + " bytes, " + fixed(ws.seconds) + " s");
+    }
+    const double total = (tbb::tick_count::now() - t0).seconds();
+    if (!o.stats.empty()) {
+        FitStats st;
+        st.input = o.input;
+        st.grid = vol.gridName;
+        st.kind = vol.kind == VolumeKind::LevelSet ? "level set" : "fog";
+        st.iso = vol.iso;
+        st.levels = pyr.stats.levels;
+        st.levelReason = pyr.stats.reason;
+        st.voxelSize = pyr.stats.voxelSize;
+        st.activeVoxels = pyr.stats.activeVoxels;
+        st.secondsRead = vol.secondsRead;
+        st.secondsPrepare = vol.secondsPrepare;
+        st.secondsPyramid = pyr.stats.seconds;
+        st.secondsDistance = ds.secondsTotal;
+        st.secondsTotal = total;
+        st.warnings = vol.warnings;
+        st.warnings.push_back("no mesh: the fitting pipeline is not wired into this build");
+        write_stats_json(o.stats, st);
+        progress("wrote " + o.stats);
+    }
+    progress("done: " + std::to_string(pyr.stats.levels) + " levels, " + std::to_string(vol.activeVoxels) +
+             " voxels at level 0, " + fixed(total) + " s in all; no mesh written (meshing is not available yet)");
+    return 0;
+}
+
+} // namespace
 
 int main(int argc, char* argv[])
 {
-    if (argc > 1 && std::strcmp(argv[1], "--version") == 0) {
-        std::printf("vdb_isofit %s\n", VDB_ISOFIT_VERSION);
+    CliOptions o;
+    try {
+        o = parse_args(argc, argv);
+    } catch (const UsageError& e) {
+        std::cerr << "vdb_isofit: " << e.what() << " (see vdb_isofit --help)\n";
+        return 2;
+    }
+    if (o.help) {
+        std::cout << kUsage;
         return 0;
     }
-    std::fprintf(stderr, "vdb_isofit: not yet implemented (foundation in progress)\n");
-    return 1;
+    if (o.version) {
+        std::cout << "vdb_isofit " << VDB_ISOFIT_VERSION << " (OpenVDB " << openvdb::getLibraryVersionString()
+                  << ")\n";
+        return 0;
+    }
+    try {
+        openvdb::initialize();
+        return run(o);
+    } catch (const vdb_isofit::OptionError& e) {
+        std::cerr << "vdb_isofit: " << e.what() << " (see vdb_isofit --help)\n";
+        return 2;
+    } catch (const vdb_isofit::Error& e) {
+        std::cerr << "vdb_isofit: error: " << e.what() << "\n";
+        return 1;
+    } catch (const std::exception& e) {
+        std::cerr << "vdb_isofit: internal error: " << e.what() << "\n";
+        return 1;
+    }
 }

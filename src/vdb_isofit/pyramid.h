@@ -27,8 +27,8 @@
 /// object's bounding box (significant components of S^0), (b) l < maxLevels, and (c) the topology guard
 /// passes: the marching-cubes surface of phi^l at 0 has the same number of significant components and
 /// the same Euler characteristic (summed over them) as level 0's. A component is significant when its area
-/// is at least speckAreaFraction of the largest component's area and at least speckMinArea voxels of level
-/// 0 squared: specks of noise (common in MRI and CT) are ignored so that real scans get several levels.
+/// is at least speckAreaFraction of the largest component's area and at least speckMinArea voxels (of that
+/// level) squared: specks of noise (common in MRI and CT) are ignored so that real scans get several levels.
 /// Cost: one pass O(active voxels of f^0) for the pyramid (each level costs 1/8 of the previous); the
 /// automatic rule adds one volumeToMesh per level, level 0's being the largest (O(surface voxels)).
 
@@ -46,7 +46,7 @@ struct PyramidOptions
     int minVoxelsAcross = 8;         ///< automatic: voxels of the coarsest level across the object (>= 1)
     bool topologyGuard = true;       ///< automatic: refuse levels whose surface topology differs from level 0's
     double speckAreaFraction = 0.01; ///< guard: components below this fraction of the largest one are specks (0..1)
-    double speckMinArea = 64.0;      ///< guard: components below this area (level-0 voxels^2) are specks (>= 0)
+    double speckMinArea = 64.0;      ///< guard: components below this area (voxels^2 of the level measured) are specks (>= 0)
 };
 
 /// Topology of the marching-cubes surface {phi = 0} of one level, specks excluded.
@@ -89,7 +89,7 @@ openvdb::FloatGrid::Ptr max_dilate(const openvdb::FloatGrid& fine);
 openvdb::math::Transform::Ptr level_transform(const openvdb::math::Transform& level0, int level);
 
 /// MC surface topology of {phi = 0} (volumeToMesh, adaptivity 0), specks as in PyramidOptions.
-/// h0 is level 0's voxel size (world units) for the absolute speck threshold.
+/// h0 (level 0's voxel size) is unused: the absolute threshold is in voxels of phi's own level.
 SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const PyramidOptions& options = {});
 
 /// Build the pyramid of a normalized phi^0 (volume.h). Throws OptionError for options out of range.

@@ -95,6 +95,9 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
     std::error_code ec;
     try {
         openvdb::io::File file(tmp.string());
+        // Blosc is several times faster than zip at a similar ratio for float grids.
+        if (openvdb::io::Archive::hasBloscCompression())
+            file.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
         openvdb::MetaMap meta;
         meta.insertMeta("creator", openvdb::StringMetadata(std::string("vdb_isofit ") + VDB_ISOFIT_VERSION));
         file.write(grids, meta);

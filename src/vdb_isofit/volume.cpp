@@ -270,9 +270,15 @@ Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& optio
     }
     v.voxelSize = phi->voxelSize()[0];
 
-    const auto pm = openvdb::tools::minMax(phi->tree());
-    v.phiMin = std::min(pm.min(), phi->background());
-    v.phiMax = std::max(pm.max(), phi->background());
+    if (v.resampled) {
+        const auto pm = openvdb::tools::minMax(phi->tree());
+        v.phiMin = std::min(pm.min(), phi->background());
+        v.phiMax = std::max(pm.max(), phi->background());
+    } else {  // the range is known from the input's: no second pass
+        const float a = float(v.sign * (mm.min() - v.iso)), b = float(v.sign * (mm.max() - v.iso));
+        v.phiMin = std::min({a, b, phi->background()});
+        v.phiMax = std::max({a, b, phi->background()});
+    }
     if (!(v.phiMin < 0.0f))
         throw NoSurfaceError("iso-value " + fmt(v.iso) + " is crossed by no voxel of grid " + name +
                              " after resampling; pass an --iso further inside the value range");

@@ -1,0 +1,154 @@
+#include "helpers.h"
+
+#include <catch2/catch.hpp>
+#include <openvdb/io/File.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <sys/wait.h>
+
+using namespace vdb_isofit::test;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliResult
+{
+    int status = -1;
+    std::string out, err;
+};
+
+std::string slurp(const std::string& path)
+{
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+
+CliResult run_cli(const std::string& args)
+{
+    const std::string out = temp_path("cli_stdout.txt"), err = temp_path("cli_stderr.txt");
+    const std::string cmd = std::string("\"") + VDB_ISOFIT_CLI + "\" " + args + " >\"" + out + "\" 2>\"" + err + "\"";
+    const int rc = std::system(cmd.c_str());
+    CliResult r;
+    r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+    r.out = slurp(out);
+    r.err = slurp(err);
+    return r;
+}
+
+size_t lines(const std::string& s)
+{
+    size_t n = 0;
+    for (char c : s) n += c == '\n';
+    return n;
+}
+
+std::string q(const std::string& s) { return "\"" + s + "\""; }
+
+/// A .vdb with a vec3 grid, a fog sphere "density" and an empty float grid.
+std::string sample_file()
+{
+    const std::string path = temp_path("cli_sample.vdb");
+    auto density = make_fog_grid(standard_shape(ShapeKind::Sphere, 32), 1.0);
+    auto vel = openvdb::Vec3SGrid::create();
+    vel->setName("velocity");
+    vel->tree().setValue(openvdb::Coord(0), openvdb::Vec3s(1, 0, 0));
+    auto empty = openvdb::FloatGrid::create(0.0f);
+    empty->setName("empty");
+    openvdb::io::File f(path);
+    f.write({vel, density, empty});
+    f.close();
+    return path;
+}
+
+} // namespace
+
+TEST_CASE("CLI: --help, --version, usage errors exit 2", "[cli]")
+{
+    CliResult r = run_cli("--help");
+    CHECK(r.status == 0);
+    CHECK(r.out.find("usage: vdb_isofit") != std::string::npos);
+    CHECK(r.out.find("examples:") != std::string::npos);
+    r = run_cli("--version");
+    CHECK(r.status == 0);
+    CHECK(r.out.find("vdb_isofit ") == 0);
+    for (const char* bad : {"", "--bogus x.vdb", "x.vdb --levels 2.5", "x.vdb --levels", "x.vdb --iso abc",
+                            "x.vdb --epsilon 0.1 --epsilon-voxels 0.2", "x.vdb -o out.stl", "x.vdb --threads 0",
+                            "a.vdb b.vdb", "x.vdb --alpha -1"}) {
+        CAPTURE(bad);
+        r = run_cli(bad);
+        CHECK(r.status == 2);
+        CHECK(lines(r.err) == 1);
+    }
+}
+
+TEST_CASE("CLI: runs input, pyramid and distance fields and writes --write-pyramid", "[cli]")
+{
+    const std::string in = sample_file();
+    const std::string pyr = temp_path("cli_pyramid.vdb");
+    fs::remove(pyr);
+    CliResult r = run_cli(q(in) + " --iso 500 --levels 3 --write-pyramid " + q(pyr));
+    CHECK(r.status == 0);
+    CHECK(r.err.find("pyramid: 3 level(s)") != std::string::npos);
+    CHECK(r.err.find("level 2 of 2") != std::string::npos);
+    CHECK(r.err.find("done:") != std::string::npos);
+    REQUIRE(fs::exists(pyr));
+    openvdb::io::File f(pyr);
+    f.open();
+    CHECK(f.hasGrid("density_l2"));
+    CHECK(f.hasGrid("distance_l2"));
+    f.close();
+    // --quiet: nothing on stderr.
+    r = run_cli(q(in) + " --iso 500 --quiet --threads 1");
+    CHECK(r.status == 0);
+    CHECK(r.err.empty());
+}
+
+TEST_CASE("CLI: every bad input gives one stderr line, exit 1 and no output file", "[cli][errors]")
+{
+    const std::string in = sample_file();
+    const std::string text = temp_path("cli_not_a_vdb.vdb");
+    std::ofstream(text) << "plain text\n";
+    const std::string truncated = temp_path("cli_truncated.vdb");
+    fs::copy_file(in, truncated, fs::copy_options::overwrite_existing);
+    fs::resize_file(truncated, fs::file_size(in) / 2);
+    const std::string out = temp_path("cli_out.vdb");
+
+    struct Case
+    {
+        std::string args, expect;
+    };
+    const std::vector<Case> cases = {
+        {q(temp_path("cli_missing.vdb")), "no such file"},
+        {q(text), "not a readable .vdb"},
+        {q(truncated), "truncated"},
+        {q(in) + " --grid nope", "density"},
+        {q(in) + " --grid velocity", "vec3s"},
+        {q(in) + " --grid empty", "empty"},
+        {q(in) + " --iso 5000", "crossed by no voxel"},
+        {q(in) + " --iso 500 --stats " + q(temp_path("no_such_dir") + "/s.json"), "does not exist"},
+        {q(in) + " --iso 500 -o " + q(temp_path("cli_mesh.ply")), "not available"},
+    };
+    for (const Case& c : cases) {
+        CAPTURE(c.args);
+        fs::remove(out);
+        const CliResult r = run_cli(c.args + " --quiet --write-pyramid " + q(out));
+        CHECK(r.status == 1);
+        CHECK(lines(r.err) == 1);
+        CHECK(r.err.find(c.expect) != std::string::npos);
+        CHECK(r.err.find("vdb_isofit: error: ") == 0);
+        CHECK(!fs::exists(out));
+        CHECK(!fs::exists(temp_path("cli_mesh.ply")));
+    }
+    // The pyramid file itself into a directory that does not exist.
+    const std::string bad = temp_path("no_such_dir") + "/p.vdb";
+    const CliResult r = run_cli(q(in) + " --iso 500 --quiet --write-pyramid " + q(bad));
+    CHECK(r.status == 1);
+    CHECK(lines(r.err) == 1);
+    CHECK(r.err.find("does not exist") != std::string::npos);
+    CHECK(!fs::exists(bad));
+}
