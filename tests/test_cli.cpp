@@ -131,7 +131,7 @@ TEST_CASE("CLI: every bad input gives one stderr line, exit 1 and no output file
         {q(in) + " --grid empty", "empty"},
         {q(in) + " --iso 5000", "crossed by no voxel"},
         {q(in) + " --iso 500 --stats " + q(temp_path("no_such_dir") + "/s.json"), "does not exist"},
-        {q(in) + " --iso 500 -o " + q(temp_path("cli_mesh.ply")), "not available"},
+        {q(in) + " --iso 500 -o " + q(temp_path("no_such_dir") + "/cli_mesh.ply"), "does not exist"},
     };
     for (const Case& c : cases) {
         CAPTURE(c.args);

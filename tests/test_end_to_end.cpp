@@ -5,6 +5,7 @@
 
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
+#include "vdb_isofit/mesh_io.h"
 #include "vdb_isofit/stats.h"
 #include "vdb_isofit/volume.h"
 
@@ -14,6 +15,8 @@
 #include <openvdb/tools/VolumeToMesh.h>
 
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <cstdlib>
 #include <iostream>
 #include <map>
@@ -190,6 +193,43 @@ TEST_CASE("end to end: bad options give clear errors", "[end_to_end]")
     o = {};
     o.pyramid.levels = 99;
     CHECK_THROWS_AS(extract(vol, o), OptionError);
+}
+
+TEST_CASE("end to end: the CLI writes the mesh, the base mesh and the stats", "[end_to_end][cli]")
+{
+    namespace fs = std::filesystem;
+    const TestShape shape = standard_shape(ShapeKind::Torus, 48);
+    auto grid = make_fog_grid(shape, 1.0);
+    const std::string in = temp_path("e2e_torus.vdb");
+    openvdb::io::File(in).write({grid});
+    const std::string out = temp_path("e2e_torus.ply"), base = temp_path("e2e_torus_base.obj"),
+                      stats = temp_path("e2e_torus.json"), err = temp_path("e2e_torus.err");
+    for (const auto& f : {out, base, stats}) fs::remove(f);
+    const std::string cmd = std::string("\"") + VDB_ISOFIT_CLI + "\" \"" + in + "\" --iso 500 -o \"" + out +
+                            "\" --base-mesh \"" + base + "\" --stats \"" + stats + "\" --threads 2 2> \"" + err + "\"";
+    REQUIRE(std::system(cmd.c_str()) == 0);
+    std::ifstream e(err);
+    const std::string log((std::istreambuf_iterator<char>(e)), std::istreambuf_iterator<char>());
+    CHECK(log.find("level 0 of") != std::string::npos);
+    CHECK(log.find("done: ") != std::string::npos);
+    const Mesh m = read_mesh(out);
+    CHECK(validate(m).ok());
+    CHECK(mesh_topology(m).genus == 1);
+    CHECK(m.vertexLevel.size() == m.vertexCount());
+    const Mesh b = read_mesh(base);
+    CHECK(validate(b).ok());
+    CHECK(b.triangleCount() < m.triangleCount());
+    std::ifstream js(stats);
+    const std::string json((std::istreambuf_iterator<char>(js)), std::istreambuf_iterator<char>());
+    CHECK(json.find("\"triangles\": " + std::to_string(m.triangleCount())) != std::string::npos);
+    CHECK(json.find("\"max_voxels\"") != std::string::npos);
+    // --quiet: nothing on stderr
+    fs::remove(out);
+    const std::string quiet = std::string("\"") + VDB_ISOFIT_CLI + "\" \"" + in + "\" --iso 500 --quiet -o \"" + out +
+                              "\" 2> \"" + err + "\"";
+    REQUIRE(std::system(quiet.c_str()) == 0);
+    CHECK(fs::file_size(err) == 0);
+    CHECK(fs::exists(out));
 }
 
 TEST_CASE("explore: print stats of the analytic shapes", "[.explore]")

@@ -5,6 +5,7 @@
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
+#include "vdb_isofit/mesh_io.h"
 #include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/stats.h"
 #include "vdb_isofit/vdb_io.h"
@@ -179,11 +180,6 @@ int run(const CliOptions& o)
     // Fail before any long computation when an output cannot be written.
     for (const std::string* out : {&o.output, &o.stats, &o.writePyramid, &o.baseMesh})
         if (!out->empty()) check_writable(*out);
-    if (!o.output.empty())
-        // The fitting pipeline (issue 3, fit.h extract()) is wired in here when it lands.
-        throw Error("meshing (-o) is not available yet: the fitting pipeline is not wired into this build; run "
-                    "without -o to compute the volume hierarchy (add --write-pyramid FILE.vdb to inspect it)");
-
     // 1. Input.
     VolumeOptions vo;
     vo.gridName = o.grid;
@@ -222,6 +218,41 @@ int run(const CliOptions& o)
         progress("wrote " + o.writePyramid + ": " + std::to_string(ws.grids) + " grids, " +
                  std::to_string(ws.bytes) + " bytes, " + fixed(ws.seconds) + " s");
     }
+    // 5. The fitting pipeline (fit.h) on these levels, and its outputs.
+    if (!o.output.empty()) {
+        ExtractOptions eo;
+        eo.alpha = o.alpha;
+        if (o.epsilon) eo.fit.epsilon = *o.epsilon;
+        if (o.epsilonVoxels) eo.fit.epsilonVoxels = *o.epsilonVoxels;
+        eo.fit.progress = progress;
+        FitResult res = extract(vol, pyr, fields, eo);
+        res.stats.input = o.input;
+        res.stats.secondsDistance = ds.secondsTotal;
+        WriteMeshOptions wo;
+        wo.normals = true;
+        write_mesh(o.output, res.mesh, wo);
+        progress("wrote " + o.output);
+        if (!o.baseMesh.empty()) {
+            write_mesh(o.baseMesh, res.baseMesh);
+            progress("wrote " + o.baseMesh + " (base mesh, " + std::to_string(res.baseMesh.triangleCount()) +
+                     " triangles)");
+        }
+        const double total = (tbb::tick_count::now() - t0).seconds();
+        res.stats.secondsTotal = total;
+        if (!o.stats.empty()) {
+            write_stats_json(o.stats, res.stats);
+            progress("wrote " + o.stats);
+        }
+        const FitStats& st = res.stats;
+        // One summary line (like every progress line, silent with --quiet).
+        progress("done: " + std::to_string(st.levels) + " levels, base " + std::to_string(st.baseTriangles) +
+                 " -> " + std::to_string(st.vertices) + " vertices, " + std::to_string(st.triangles) +
+                 " triangles, error mean " + fixed(st.error.meanVoxels, 4) + " max " + fixed(st.error.maxVoxels, 4) +
+                 " voxels (epsilon " + fixed(st.epsilonVoxels, 3) + "), " + std::to_string(st.projectionFailures) +
+                 " failed projections, " + fixed(total) + " s in all");
+        return 0;
+    }
+
     const double total = (tbb::tick_count::now() - t0).seconds();
     if (!o.stats.empty()) {
         FitStats st;
@@ -239,12 +270,12 @@ int run(const CliOptions& o)
         st.secondsDistance = ds.secondsTotal;
         st.secondsTotal = total;
         st.warnings = vol.warnings;
-        st.warnings.push_back("no mesh: the fitting pipeline is not wired into this build");
+        st.warnings.push_back("no mesh: run without -o (volume stages only)");
         write_stats_json(o.stats, st);
         progress("wrote " + o.stats);
     }
     progress("done: " + std::to_string(pyr.stats.levels) + " levels, " + std::to_string(vol.activeVoxels) +
-             " voxels at level 0, " + fixed(total) + " s in all; no mesh written (meshing is not available yet)");
+             " voxels at level 0, " + fixed(total) + " s in all; no mesh written (no -o given)");
     return 0;
 }
 
