@@ -15,6 +15,7 @@
 #include <openvdb/tree/LeafManager.h>
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 #include <tbb/tick_count.h>
 
 #include <algorithm>
@@ -143,37 +144,37 @@ SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const
     std::vector<openvdb::Vec3I> tris;
     std::vector<openvdb::Vec4I> quads;
     openvdb::tools::volumeToMesh(phi, points, tris, quads, /*isovalue=*/0.0, /*adaptivity=*/0.0);
-    std::vector<std::array<unsigned, 3>> faces;
-    faces.reserve(tris.size() + 2 * quads.size());
-    for (const auto& t : tris) faces.push_back({t[0], t[1], t[2]});
-    for (const auto& q : quads) {
-        faces.push_back({q[0], q[1], q[2]});
-        faces.push_back({q[0], q[2], q[3]});
-    }
     SurfaceTopology topo;
-    topo.triangles = faces.size();
-    if (faces.empty()) return topo;
+    topo.triangles = tris.size() + 2 * quads.size();
+    if (topo.triangles == 0) return topo;
 
+    // Euler characteristic of the polygon mesh as it is (quads are faces: fewer edges to sort than
+    // after splitting, same V - E + F). Edge keys sorted in parallel; union-find over the polygons.
     DisjointSets sets(points.size());
     std::vector<uint64_t> edges;
-    edges.reserve(3 * faces.size());
-    for (const auto& f : faces)
-        for (int k = 0; k < 3; ++k) {
-            const unsigned a = f[k], b = f[(k + 1) % 3];
+    edges.reserve(3 * tris.size() + 4 * quads.size());
+    auto add_poly = [&](const unsigned* v, int n) {
+        for (int k = 0; k < n; ++k) {
+            const unsigned a = v[k], b = v[(k + 1) % n];
             sets.unite(int(a), int(b));
             edges.push_back((uint64_t(std::min(a, b)) << 32) | std::max(a, b));
         }
-    std::sort(edges.begin(), edges.end());
+    };
+    for (const auto& t : tris) add_poly(t.asPointer(), 3);
+    for (const auto& q : quads) add_poly(q.asPointer(), 4);
+    tbb::parallel_sort(edges.begin(), edges.end());
     edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
 
-    // Per component: V, E, F, area, bounds.
+    // Per component: V, E, F, area (index units, scaled by h^2: voxels are cubic), bounds.
     std::vector<int> compOf(points.size(), -1);
     std::vector<int> V, E, F;
     std::vector<double> area;
     std::vector<openvdb::BBoxd> box;
     std::vector<char> used(points.size(), 0);
-    for (const auto& f : faces)
-        for (unsigned v : f) used[v] = 1;
+    for (const auto& t : tris)
+        for (int k = 0; k < 3; ++k) used[t[k]] = 1;
+    for (const auto& q : quads)
+        for (int k = 0; k < 4; ++k) used[q[k]] = 1;
     for (size_t v = 0; v < points.size(); ++v) {
         if (!used[v]) continue;
         const int r = sets.find(int(v));
@@ -187,20 +188,27 @@ SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const
         }
         const int c = compOf[r];
         ++V[c];
-        box[c].expand(phi.transform().indexToWorld(openvdb::Vec3d(points[v])));
+        box[c].expand(openvdb::Vec3d(points[v]));
     }
     for (uint64_t e : edges) ++E[compOf[sets.find(int(e >> 32))]];
-    for (const auto& f : faces) {
-        const int c = compOf[sets.find(int(f[0]))];
+    auto tri_area = [&](unsigned a, unsigned b, unsigned d) {
+        const openvdb::Vec3d pa(points[a]), pb(points[b]), pd(points[d]);
+        return 0.5 * (pb - pa).cross(pd - pa).length();
+    };
+    for (const auto& t : tris) {
+        const int c = compOf[sets.find(int(t[0]))];
         ++F[c];
-        const openvdb::Vec3d a = phi.transform().indexToWorld(openvdb::Vec3d(points[f[0]]));
-        const openvdb::Vec3d b = phi.transform().indexToWorld(openvdb::Vec3d(points[f[1]]));
-        const openvdb::Vec3d d = phi.transform().indexToWorld(openvdb::Vec3d(points[f[2]]));
-        area[c] += 0.5 * (b - a).cross(d - a).length();
+        area[c] += tri_area(t[0], t[1], t[2]);
     }
-    const double maxArea = *std::max_element(area.begin(), area.end());
+    for (const auto& q : quads) {
+        const int c = compOf[sets.find(int(q[0]))];
+        ++F[c];
+        area[c] += tri_area(q[0], q[1], q[2]) + tri_area(q[0], q[2], q[3]);
+    }
+    // Index units -> world units: thresholds compare areas in voxels^2 of this level.
     const double h = phi.voxelSize()[0];
-    const double minArea = std::max(options.speckAreaFraction * maxArea, options.speckMinArea * h * h);
+    const double maxArea = *std::max_element(area.begin(), area.end());
+    const double minArea = std::max(options.speckAreaFraction * maxArea, options.speckMinArea);
     for (size_t c = 0; c < V.size(); ++c) {
         if (area[c] < minArea && area[c] < maxArea) {
             ++topo.specks;
@@ -208,8 +216,12 @@ SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const
         }
         ++topo.components;
         topo.eulerCharacteristic += V[c] - E[c] + F[c];
-        topo.bounds.expand(box[c]);
+        const openvdb::BBoxd& b = box[c];
+        for (int k = 0; k < 8; ++k)
+            topo.bounds.expand(phi.transform().indexToWorld(openvdb::Vec3d(
+                (k & 1) ? b.max()[0] : b.min()[0], (k & 2) ? b.max()[1] : b.min()[1], (k & 4) ? b.max()[2] : b.min()[2])));
     }
+    (void)h;
     return topo;
 }
 

@@ -87,6 +87,8 @@ void normalize(openvdb::FloatGrid& grid, double s, double iso)
     grid.tree().root().setBackground(float(s * (double(bg) - iso)), /*updateChildNodes=*/false);
 }
 
+Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, const VolumeOptions& options);
+
 } // namespace
 
 std::vector<std::string> list_grids(const std::string& path)
@@ -147,13 +149,22 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
     file.close();
     const double secondsRead = (tbb::tick_count::now() - t0).seconds();
 
-    Volume v = make_volume(grid, options);
+    Volume v = prepare(grid, grid, options);
     v.path = path;
     v.secondsRead = secondsRead;
     return v;
 }
 
 Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& options)
+{
+    return prepare(input, nullptr, options);
+}
+
+namespace {
+
+/// `owned` (may be null) is `input` when the caller gives it away (read_volume): then a FloatGrid is
+/// normalized in place instead of copied (one pass less over the voxels).
+Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, const VolumeOptions& options)
 {
     const tbb::tick_count t0 = tbb::tick_count::now();
     if (!input) throw InputError("no grid given (null pointer)");
@@ -181,7 +192,9 @@ Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& optio
 
     // One float copy of the input: phi is built in place on it.
     openvdb::FloatGrid::Ptr phi;
-    if (auto fg = openvdb::GridBase::constGrid<openvdb::FloatGrid>(input)) {
+    if (auto og = owned ? openvdb::GridBase::grid<openvdb::FloatGrid>(owned) : openvdb::FloatGrid::Ptr()) {
+        phi = og;
+    } else if (auto fg = openvdb::GridBase::constGrid<openvdb::FloatGrid>(input)) {
         phi = fg->deepCopy();
     } else {
         auto dg = openvdb::GridBase::constGrid<openvdb::DoubleGrid>(input);
@@ -287,5 +300,7 @@ Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& optio
     v.secondsPrepare = (tbb::tick_count::now() - t0).seconds();
     return v;
 }
+
+} // namespace
 
 } // namespace vdb_isofit
