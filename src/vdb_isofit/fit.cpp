@@ -48,6 +48,30 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     return last;
 }
 
+/// (relax, project) rounds restricted to the vertices created by the last split and their one-rings: after
+/// an adaptive pass only that neighbourhood changed, so the rest of the mesh is left as it is (and the cost
+/// follows the refined area, not the mesh size).
+void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
+{
+    const Mesh& mesh = h.mesh();
+    const Adjacency adj = Adjacency::build(mesh);
+    std::vector<unsigned char> fixed(mesh.vertexCount(), 1);
+    for (int v : h.newVertices()) {
+        fixed[v] = 0;
+        for (int k = adj.offset[v]; k < adj.offset[v + 1]; ++k) fixed[adj.ring[k]] = 0;
+    }
+    std::vector<int> subset;
+    for (size_t v = 0; v < fixed.size(); ++v)
+        if (!fixed[v]) subset.push_back(int(v));
+    if (subset.empty()) return;
+    for (int r = 0; r < rounds; ++r) {
+        relax(mesh, adj, h.points(), o.relaxation, &fixed);
+        const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset);
+        ls.projectionFailures = p.failed;
+        ++ls.rounds;
+    }
+}
+
 /// The pipeline's own invariant check: topology only (closed, manifold, oriented). Geometric folds are
 /// reported by the tests and the stats, not turned into a failure of a long run.
 double mean_edge_length(const Mesh& m)
@@ -187,10 +211,11 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.level = 0;
         ls.voxelSize = f0.voxelSize;
         ls.trianglesIn = h.mesh().triangleCount();
-        fit_rounds(h, f0, o.roundsAfterRefine, o, ls);
+        local_rounds(h, f0, o.roundsAfterRefine, o, ls);
         RefineOptions ro = refine_options(0, false);
         // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
-        std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro);
+        RefineStats ms;
+        const std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms);
         if (h.mesh().triangleCount() + 6 * marked.size() > o.maxTriangles) {
             stats.stopReason = "triangle limit reached";
             ls.trianglesOut = h.mesh().triangleCount();
@@ -199,10 +224,10 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
             stats.perLevel.push_back(ls);
             break;
         }
-        const RefineStats rs = refine(h, f0, ro);
+        const RefineStats rs = refine(h, f0, ro, &marked);
         check_mesh(h, "fit: after adaptive refinement");
         ls.refineMarked = rs.marked;
-        ls.refineBlocked = rs.blockedByMinEdge;
+        ls.refineBlocked = ms.blockedByMinEdge;
         ls.trianglesOut = h.mesh().triangleCount();
         ls.verticesOut = h.mesh().vertexCount();
         ls.seconds = seconds_since(t0);

@@ -38,7 +38,11 @@ struct Volume;
 struct FitOptions
 {
     double epsilon = 0.0;         ///< refinement tolerance on |d^0|, world units; 0 = use epsilonVoxels; >= 0
-    double epsilonVoxels = 0.2;   ///< refinement tolerance, voxels of level 0, used when epsilon == 0; > 0
+    /// Refinement tolerance, voxels of level 0, used when epsilon == 0; > 0. The default 0.2 gives an error
+    /// comparable to full-resolution marching cubes (measured with the face samples of refine.h against
+    /// S^0, 64^3 test shapes: ours mean 0.004-0.008, max 0.015-0.13 voxel; marching cubes mean 0.007-0.013,
+    /// max 0.02-0.27 voxel; CT-like 256^3 vessel: mean 0.023, max 0.20 voxel with 5x fewer triangles).
+    double epsilonVoxels = 0.2;
     double coarseEpsilonScale = 1.0; ///< adaptive coarse levels: epsilon_l = scale * 2^l * epsilon, > 0
     bool uniformCoarseLevels = true; ///< levels l >= 1 refine uniformly (paper Fig. 1); false: adaptively
     int minUniformSteps = 2;      ///< uniform red steps in all, at least (>= 0): those the coarse levels do not

@@ -17,13 +17,22 @@ namespace vdb_isofit {
 namespace {
 constexpr size_t kTriangleGrain = 256; // 7 distance samples per triangle
 
-/// Max |d^l| over the face samples of triangle t.
-double triangle_error(const Mesh& mesh, int t, const LevelField::Sampler& smp)
+/// Max |d^l| over the face samples of triangle t, or (when `screen` > 0) any value <= screen once every
+/// sample's first-order distance |phi|/|grad phi| is below screen/2: near S^l the first-order distance is
+/// within a few percent of d^l, so such a triangle cannot exceed `screen`, and the exact (costlier) d^l is
+/// only evaluated where the answer could be yes.
+double triangle_error(const Mesh& mesh, int t, const LevelField::Sampler& smp, double screen = 0.0)
 {
     const Tri& tri = mesh.triangles[t];
     const Vec3& a = mesh.points[tri[0]];
     const Vec3& b = mesh.points[tri[1]];
     const Vec3& c = mesh.points[tri[2]];
+    if (screen > 0.0) {
+        double fo = 0.0;
+        for (const auto& w : face_sample_weights())
+            fo = std::max(fo, std::abs(first_order_distance(smp, w[0] * a + w[1] * b + w[2] * c)));
+        if (fo < 0.5 * screen) return fo;
+    }
     double err = 0.0;
     for (const auto& w : face_sample_weights())
         err = std::max(err, std::abs(smp.distance(w[0] * a + w[1] * b + w[2] * c)));
@@ -70,7 +79,7 @@ std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, 
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nt, kTriangleGrain), [&](const tbb::blocked_range<size_t>& r) {
         const LevelField::Sampler smp(field);
         for (size_t t = r.begin(); t != r.end(); ++t) {
-            err[t] = triangle_error(mesh, int(t), smp);
+            err[t] = triangle_error(mesh, int(t), smp, options.epsilon);
             if (err[t] > options.epsilon) flag[t] = mean_edge(mesh, int(t)) < 2.0 * options.minEdge ? 2 : 1;
         }
     });
@@ -90,14 +99,21 @@ std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, 
     return marked;
 }
 
-RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOptions& options)
+RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOptions& options,
+                   const std::vector<int>* premarked)
 {
     if (!options.uniform && !(options.epsilon > 0.0))
         throw OptionError("refinement epsilon must be > 0 world units, got " + std::to_string(options.epsilon));
     if (!(options.minEdge >= 0.0)) throw OptionError("refinement minimum edge must be >= 0 world units");
     check_options(options.projection);
     RefineStats st;
-    const std::vector<int> marked = mark_for_refinement(hierarchy.mesh(), field, options, &st);
+    std::vector<int> ownMarks;
+    if (!premarked) ownMarks = mark_for_refinement(hierarchy.mesh(), field, options, &st);
+    else {
+        st.leafTriangles = hierarchy.mesh().triangleCount();
+        st.marked = premarked->size();
+    }
+    const std::vector<int>& marked = premarked ? *premarked : ownMarks;
     if (!marked.empty()) {
         st.split = options.uniform ? hierarchy.splitAll() : hierarchy.split(marked);
         const std::vector<int> fresh = hierarchy.newVertices();

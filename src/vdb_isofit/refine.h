@@ -34,7 +34,8 @@ struct RefineStats
     size_t leafTriangles = 0;     ///< leaf triangles before the pass
     size_t marked = 0;            ///< triangles whose error exceeded epsilon and that were asked to split
     size_t blockedByMinEdge = 0;  ///< triangles above epsilon left alone because they are already small
-    double maxSampleError = 0.0;  ///< max |d^l| at the face samples before the pass, world units
+    double maxSampleError = 0.0;  ///< max |d^l| at the face samples before the pass, world units (exact
+                                  ///< where it exceeds epsilon/2; below that the first-order estimate)
     SplitStats split;             ///< what Hierarchy::split did
     size_t trianglesAfter = 0;    ///< leaf triangles after the pass
     ProjectStats projection;      ///< projection of the new vertices
@@ -49,8 +50,10 @@ std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, 
                                      RefineStats* stats = nullptr);
 
 /// One refinement pass on the hierarchy against level `field`: mark, split, project new vertices.
-/// Throws OptionError on bad options.
-RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOptions& options);
+/// `premarked`: triangles already marked by mark_for_refinement() on the current leaf mesh with the same
+/// options (skips marking again; its stats fields are then left zero). Throws OptionError on bad options.
+RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOptions& options,
+                   const std::vector<int>* premarked = nullptr);
 
 /// Error of a mesh against S^l: |d^l| at the face samples of every triangle.
 struct SurfaceError
