@@ -19,7 +19,6 @@
 #include <fstream>
 #include <cstdlib>
 #include <iostream>
-#include <map>
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
@@ -230,82 +229,4 @@ TEST_CASE("end to end: the CLI writes the mesh, the base mesh and the stats", "[
     REQUIRE(std::system(quiet.c_str()) == 0);
     CHECK(fs::file_size(err) == 0);
     CHECK(fs::exists(out));
-}
-
-TEST_CASE("explore: print stats of the analytic shapes", "[.explore]")
-{
-    ExtractOptions opt;
-    if (const char* e = std::getenv("D_MINU")) opt.fit.minUniformSteps = std::atoi(e);
-    if (const char* e = std::getenv("D_EPS")) opt.fit.epsilonVoxels = std::atof(e);
-    if (const char* e = std::getenv("D_ROUNDS")) opt.fit.roundsPerLevel = std::atoi(e);
-    for (ShapeKind k : {ShapeKind::Sphere, ShapeKind::Torus, ShapeKind::HollowSphere, ShapeKind::Vessel})
-        for (bool fog : {true, false}) {
-            const TestShape shape = standard_shape(k, kResolution);
-            auto grid = fog ? make_fog_grid(shape, 1.0) : make_level_set_grid(shape, 1.0);
-            const Volume vol = make_volume(grid);
-            const FitResult r = extract(vol, opt);
-            double maxAnalytic = 0.0;
-            Vec3 where(0.0);
-            for (const Vec3& p : r.mesh.points)
-                if (std::abs(shape.sdf(p)) > maxAnalytic) {
-                    maxAnalytic = std::abs(shape.sdf(p));
-                    where = p;
-                }
-            // Full-resolution marching cubes on the same phi^0 for reference.
-            std::vector<openvdb::Vec3s> pts;
-            std::vector<openvdb::Vec3I> tris;
-            std::vector<openvdb::Vec4I> quads;
-            openvdb::tools::volumeToMesh(*vol.phi, pts, tris, quads, 0.0, 0.0);
-            Mesh mc;
-            for (auto& p : pts) mc.points.emplace_back(p[0], p[1], p[2]);
-            for (auto& q : quads) {
-                mc.triangles.push_back({int(q[0]), int(q[1]), int(q[2])});
-                mc.triangles.push_back({int(q[0]), int(q[2]), int(q[3])});
-            }
-            double mcAnalytic = 0.0;
-            for (const Vec3& p : mc.points) mcAnalytic = std::max(mcAnalytic, std::abs(shape.sdf(p)));
-            LevelField f0;
-            f0.phi = vol.phi;
-            f0.voxelSize = vol.voxelSize;
-            f0.bandWidth = 3 * vol.voxelSize;
-            const SurfaceError mce = surface_error(mc, f0);
-            std::cout << shape.name << (fog ? " fog" : " levelset") << " analytic max " << maxAnalytic << " at "
-                      << where << " | MC tris " << mc.triangleCount() << " analytic max " << mcAnalytic
-                      << " face err mean " << mce.mean << " max " << mce.max << "\n"
-                      << stats_json(r.stats) << std::endl;
-        }
-}
-
-TEST_CASE("explore: a .vdb file from D_FILE", "[.explorefile]")
-{
-    const char* path = std::getenv("D_FILE");
-    REQUIRE(path);
-    ExtractOptions opt;
-    if (const char* e = std::getenv("D_MINU")) opt.fit.minUniformSteps = std::atoi(e);
-    if (const char* e = std::getenv("D_EPS")) opt.fit.epsilonVoxels = std::atof(e);
-    opt.fit.progress = [](const std::string& s) { std::cerr << s << std::endl; };
-    const Volume vol = read_volume(path);
-    const FitResult r = extract(vol, opt);
-    const ValidationReport rep = validate(r.mesh);
-    std::cout << "valid " << rep.ok() << " " << rep.message << "\n" << stats_json(r.stats) << std::endl;
-    if (std::getenv("D_DEBUG")) {
-        const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();
-        const Vec3 c = vol.phi->indexToWorld(bb.getCenter());
-        LevelField f0;
-        f0.phi = vol.phi;
-        f0.voxelSize = vol.voxelSize;
-        f0.bandWidth = 3;
-        const LevelField::Sampler smp(f0);
-        int shown = 0;
-        std::map<int, int> hist;
-        for (size_t v = 0; v < r.mesh.vertexCount(); ++v) {
-            const Vec3 p = r.mesh.points[v];
-            const double d = smp.distance(p);
-            hist[int(std::round((p - c).length()))]++;
-            if (std::abs(d) > 0.5 && shown++ < 20)
-                std::cout << "off v" << v << " lvl " << r.mesh.vertexLevel[v] << " r " << (p - c).length() << " d " << d
-                          << " phi " << smp.phi(p) << "\n";
-        }
-        for (auto& kv : hist) std::cout << "r " << kv.first << ": " << kv.second << "\n";
-    }
 }
