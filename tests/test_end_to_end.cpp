@@ -217,7 +217,7 @@ TEST_CASE("end to end: the CLI writes the mesh, the base mesh and the stats", "[
     CHECK(m.vertexLevel.size() == m.vertexCount());
     const Mesh b = read_mesh(base);
     CHECK(validate(b).ok());
-    CHECK(b.triangleCount() < m.triangleCount());
+    CHECK(b.triangleCount() <= m.triangleCount()); // equal when no refinement was needed
     std::ifstream js(stats);
     const std::string json((std::istreambuf_iterator<char>(js)), std::istreambuf_iterator<char>());
     CHECK(json.find("\"triangles\": " + std::to_string(m.triangleCount())) != std::string::npos);

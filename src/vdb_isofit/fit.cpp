@@ -39,9 +39,20 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
+    std::vector<Vec3> before;
+    std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
+        before = h.points();
         relax(mesh, adj, h.points(), o.relaxation);
-        last = project(mesh, adj, f, h.points(), o.projection);
+        last = project(mesh, adj, f, h.points(), o.projection, nullptr, &failed);
+        // A vertex that relaxation moved to where projection finds no sheet (a tight fold, a sub-voxel
+        // feature) goes back to where it was, on S^l: relaxation must not cost accuracy.
+        for (int v : failed) h.points()[v] = before[v];
+        if (!failed.empty()) { // count what is really left off S^l after the restore
+            const std::vector<int> again = failed;
+            const ProjectStats re = project(mesh, adj, f, h.points(), o.projection, &again);
+            last.failed = re.failed;
+        }
         ++ls.rounds;
     }
     ls.projectionFailures = last.failed;
@@ -64,9 +75,13 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
     for (size_t v = 0; v < fixed.size(); ++v)
         if (!fixed[v]) subset.push_back(int(v));
     if (subset.empty()) return;
+    std::vector<Vec3> before;
+    std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
+        before = h.points();
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
-        const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset);
+        const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset, &failed);
+        for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
         ls.projectionFailures = p.failed;
         ++ls.rounds;
     }
@@ -111,6 +126,7 @@ void check_options(const FitOptions& o)
     if (o.roundsPerLevel < 0 || o.adaptiveRounds < 0 || o.roundsAfterRefine < 0)
         throw OptionError("fit round counts must be >= 0");
     if (!(o.minEdgeVoxels >= 0.0)) throw OptionError("minimum edge must be >= 0 voxels");
+    if (!(o.uniformMinEdgeVoxels > 0.0)) throw OptionError("uniform-step minimum edge must be > 0 voxels");
     if (o.maxTriangles < 1) throw OptionError("maximum triangle count must be >= 1");
     check_options(o.projection);
     if (!(o.relaxation.damping > 0.0 && o.relaxation.damping <= 1.0))
@@ -157,7 +173,8 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         if (l == 0) {
             // Uniform steps the coarse levels did not supply (e.g. a two-level pyramid of a thin object):
             // they make the interior regular (new vertices have valence 6) before the adaptive pass.
-            while (uniformDone < o.minUniformSteps && mean_edge_length(h.mesh()) >= 2.0 * minEdge &&
+            while (uniformDone < o.minUniformSteps &&
+                   mean_edge_length(h.mesh()) >= std::max(2.0 * minEdge, o.uniformMinEdgeVoxels * h0) &&
                    4 * h.mesh().triangleCount() <= o.maxTriangles) {
                 const RefineStats rs = refine(h, f, refine_options(0, true));
                 check_mesh(h, "fit: after a uniform step at level 0");
@@ -218,6 +235,17 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         const std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms);
         if (h.mesh().triangleCount() + 6 * marked.size() > o.maxTriangles) {
             stats.stopReason = "triangle limit reached";
+            ls.trianglesOut = h.mesh().triangleCount();
+            ls.verticesOut = h.mesh().vertexCount();
+            ls.seconds = seconds_since(t0);
+            stats.perLevel.push_back(ls);
+            break;
+        }
+        // Refining around vertices whose projection failed only multiplies them (their triangles exceed
+        // epsilon because the vertex is off the surface, and their new midpoints fail too): stop when the
+        // failures grew in this round.
+        if (k > 0 && ls.projectionFailures > prev.projectionFailures) {
+            stats.stopReason = "projection failures grew";
             ls.trianglesOut = h.mesh().triangleCount();
             ls.verticesOut = h.mesh().vertexCount();
             ls.seconds = seconds_since(t0);

@@ -47,8 +47,11 @@ struct FitOptions
     bool uniformCoarseLevels = true; ///< levels l >= 1 refine uniformly (paper Fig. 1); false: adaptively
     int minUniformSteps = 2;      ///< uniform red steps in all, at least (>= 0): those the coarse levels do not
                                   ///< supply are done at level 0 before its adaptive pass, while the mean
-                                  ///< edge stays >= 2 * minEdgeVoxels (a regular, valence-6 interior;
+                                  ///< edge is >= uniformMinEdgeVoxels (a regular, valence-6 interior;
                                   ///< 2 measured: >= 98% valence 6, edges ~1 voxel of level 0)
+    double uniformMinEdgeVoxels = 1.5; ///< those extra level-0 steps need a mean edge of at least this,
+                                  ///< voxels of level 0 (> 0): a single-level run, whose base mesh is
+                                  ///< already at the voxel scale, is not subdivided below it
     int roundsPerLevel = 3;       ///< (relax, project) rounds after the first projection at each level, >= 0
     int adaptiveRounds = 3;       ///< extra adaptive refinement rounds at level 0 after its first pass, >= 0
     int roundsAfterRefine = 2;    ///< (relax, project) rounds after each level-0 adaptive pass, >= 0

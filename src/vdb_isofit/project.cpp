@@ -192,8 +192,10 @@ double first_order_distance(const LevelField::Sampler& sampler, const Vec3& p)
 }
 
 ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& field,
-                     std::vector<Vec3>& points, const ProjectOptions& options, const std::vector<int>* subset)
+                     std::vector<Vec3>& points, const ProjectOptions& options, const std::vector<int>* subset,
+                     std::vector<int>* failedVertices)
 {
+    if (failedVertices) failedVertices->clear();
     check_options(options);
     if (!field.phi) throw InternalError("project: level has no phi grid (a bug)");
     const size_t n = points.size();
@@ -220,6 +222,15 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
                 continue;
             }
             const double f = smp.phi(p);
+            {
+                // Already on S^l (to the tolerance): nothing to search for. This also keeps a vertex on a
+                // fold or a sub-voxel feature, whose normal may disagree with the local sheet, in place.
+                const double gl = smp.phiGradient(p).length();
+                if (f == 0.0 || (gl > 0.0 && std::abs(f) / gl < 0.5 * tol)) {
+                    res.kase = static_cast<signed char>(f > 0.0 ? 0 : 1);
+                    continue;
+                }
+            }
             Vec3 g = field.distance ? smp.distanceGradient(p) : smp.phiGradient(p);
             const bool aligned = nv.dot(g) >= 0.0;
             const bool outside = f > 0.0;
@@ -258,6 +269,7 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
         if (res.fallback) ++st.oppositeDirection;
         if (res.failed) {
             ++st.failed;
+            if (failedVertices) failedVertices->push_back(int(v));
             continue;
         }
         points[v] = res.pos;

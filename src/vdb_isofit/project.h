@@ -74,9 +74,10 @@ struct ProjectStats
 /// `subset`: only these vertices move (the others still shape the normals); null = all vertices.
 /// Precondition: mesh closed and manifold (adj built from it); field.phi set. Throws OptionError on bad
 /// options.
+/// `failedVertices` (optional) receives the indices of the vertices that failed, ascending.
 ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& field,
                      std::vector<Vec3>& points, const ProjectOptions& options = {},
-                     const std::vector<int>* subset = nullptr);
+                     const std::vector<int>* subset = nullptr, std::vector<int>* failedVertices = nullptr);
 
 /// Convenience: project all vertices of `mesh` in place (builds the adjacency).
 ProjectStats project(Mesh& mesh, const LevelField& field, const ProjectOptions& options = {});
