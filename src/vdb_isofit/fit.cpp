@@ -298,7 +298,10 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
     {
         const LevelField::Sampler smp(f0);
         double mx = 0.0;
-        for (const Vec3& p : m.points) mx = std::max(mx, std::abs(first_order_distance(smp, p)));
+        // First order is exact near S^0; where phi is flat (a vertex left far off) it is unbounded, and the
+        // band-clamped d^0 is the meaningful value.
+        for (const Vec3& p : m.points)
+            mx = std::max(mx, std::min(std::abs(first_order_distance(smp, p)), std::abs(smp.distance(p))));
         stats.error.vertexMaxVoxels = mx / h0;
     }
     stats.vertices = m.vertexCount();
