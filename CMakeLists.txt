@@ -52,3 +52,15 @@ install(TARGETS vdb_isofit EXPORT vdb_isofitTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY src/vdb_isofit DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")
+# Other CMake projects: find_package(vdb_isofit CONFIG REQUIRED) + target_link_libraries(app vdb_isofit::vdb_isofit)
+# after `cmake --install`, or add_subdirectory(vdb_isofit) and the same target name.
+include(CMakePackageConfigHelpers)
+set(VDB_ISOFIT_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/vdb_isofit)
+install(EXPORT vdb_isofitTargets NAMESPACE vdb_isofit:: DESTINATION ${VDB_ISOFIT_CMAKE_DIR})
+configure_package_config_file(cmake/vdb_isofitConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfig.cmake INSTALL_DESTINATION ${VDB_ISOFIT_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfigVersion.cmake cmake/FindOpenVDBDebian.cmake
+  DESTINATION ${VDB_ISOFIT_CMAKE_DIR})

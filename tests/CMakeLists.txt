@@ -10,3 +10,10 @@ target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
 add_dependencies(vdb_isofit_tests vdb_isofit_cli)
 catch_discover_tests(vdb_isofit_tests)
+
+# The installed package works for another CMake project (find_package + vdb_isofit::vdb_isofit).
+add_test(NAME package-consumer
+  COMMAND ${CMAKE_COMMAND}
+    -DBUILD_DIR=${CMAKE_BINARY_DIR} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+    -DWORK=${CMAKE_CURRENT_BINARY_DIR}/consumer -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.cmake)
+set_tests_properties(package-consumer PROPERTIES LABELS package TIMEOUT 600)
