@@ -198,12 +198,23 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         if (uniform && 4 * T > o.maxTriangles) {
             stats.warnings.push_back("level " + std::to_string(l) + ": uniform step skipped (triangle limit)");
         } else {
-            const RefineStats rs = refine(h, f, refine_options(l, uniform));
-            uniformDone += uniform ? 1 : 0;
-            ls.uniform = uniform;
-            ls.refineMarked = rs.marked;
-            ls.refineBlocked = rs.blockedByMinEdge;
-            check_mesh(h, "fit: after refinement");
+            // Adaptive passes are held to the triangle limit too (a marked triangle becomes at most 4, plus
+            // balance and closure): on noisy scans nearly every triangle exceeds a sub-voxel epsilon.
+            const RefineOptions ro = refine_options(l, uniform);
+            RefineStats ms;
+            std::vector<int> marked;
+            if (!uniform) marked = mark_for_refinement(h.mesh(), f, ro, &ms);
+            if (!uniform && T + 6 * marked.size() > o.maxTriangles) {
+                stats.warnings.push_back("level " + std::to_string(l) + ": adaptive pass skipped (triangle limit)");
+                ls.refineBlocked = ms.blockedByMinEdge;
+            } else {
+                const RefineStats rs = refine(h, f, ro, uniform ? nullptr : &marked);
+                uniformDone += uniform ? 1 : 0;
+                ls.uniform = uniform;
+                ls.refineMarked = uniform ? rs.marked : marked.size();
+                ls.refineBlocked = uniform ? rs.blockedByMinEdge : ms.blockedByMinEdge;
+                check_mesh(h, "fit: after refinement");
+            }
         }
         ls.trianglesOut = h.mesh().triangleCount();
         ls.verticesOut = h.mesh().vertexCount();
@@ -264,6 +275,8 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         stats.perLevel.push_back(ls);
     }
     if (o.adaptiveRounds == 0) stats.stopReason = "no adaptive rounds requested";
+    for (const std::string& w : stats.warnings)
+        if (w.find("adaptive pass skipped (triangle limit)") != std::string::npos) stats.stopReason = "triangle limit reached";
     if (stats.perLevel.back().refineMarked == 0 && !stats.perLevel.back().uniform &&
         stats.stopReason == "adaptive round limit reached")
         stats.stopReason = "no triangle exceeds epsilon";
@@ -367,6 +380,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     const auto tStart = Clock::now();
     check_options(o.fit);
     if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
+    if (!(o.guardedBaseEdgeVoxels >= 0.0)) throw OptionError("guarded base edge must be >= 0 voxels");
+    if (!(o.maxTrianglesOfMC > 0.0)) throw OptionError("triangle budget (multiple of MC) must be > 0");
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");
@@ -408,7 +423,12 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
 
     if (o.improveBaseMesh) {
         t0 = Clock::now();
-        improve_base_mesh(base, *pyr.levels.back(), o.improve);
+        ImproveOptions io = o.improve;
+        // Guard-limited pyramid: coarsen the (voxel-scale) base mesh here instead (fit.h).
+        const double target = o.guardedBaseEdgeVoxels / std::ldexp(1.0, L);
+        if (pyr.stats.automatic && pyr.stats.refusedByGuard > 0 && target > io.targetEdgeVoxels)
+            io.targetEdgeVoxels = target;
+        improve_base_mesh(base, *pyr.levels.back(), io);
         st.secondsImprove = seconds_since(t0);
     }
     require_valid(base, "extract: base mesh", ValidateOptions{1e-12, 180.0, false});
@@ -427,7 +447,12 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
 
     t0 = Clock::now();
     Hierarchy h(base);
-    fit_hierarchy(h, fields, fo, st);
+    FitOptions fob = fo;
+    {
+        const double budget = o.maxTrianglesOfMC * double(st.baseTrianglesRaw) * std::ldexp(1.0, 2 * L);
+        if (budget < double(fob.maxTriangles)) fob.maxTriangles = std::max<size_t>(1, size_t(budget));
+    }
+    fit_hierarchy(h, fields, fob, st);
     st.secondsFit = seconds_since(t0);
 
     measure_output(h, fields[0], st.epsilonWorld, st);

@@ -142,6 +142,22 @@ struct ExtractOptions
     DecimateOptions decimate;     ///< see decimate.h (alpha and voxelSize are set from the fields above)
     bool improveBaseMesh = true;  ///< flips/remeshing/smoothing of the base mesh (beyond the paper)
     ImproveOptions improve;       ///< see decimate.h
+    /// When the automatic level count was cut short by the topology guard (pyramid.h: max dilation closes
+    /// the handles of real scans: brain MC genus 29 at level 0, 7 at level 1, 0 from level 2; skull 3 at
+    /// level 0, 2 at level 1), the base mesh of the finest allowed level L is about as fine as marching
+    /// cubes. A value > 0 remeshes it with improve_base_mesh() (topology-preserving collapses) to this
+    /// target edge, voxels of level 0 (used when larger than one voxel of level L). Off (0) by default
+    /// because the fit does not yet keep such a coarse mesh faithful: measured with 6 (2 uniform steps
+    /// after it): skull 32.5k -> 17.7k triangles, 2.5 -> 1.2 s, but max error vs MC 0.56 -> 2.1 voxels
+    /// and 0 -> 65 folded edges; brain 281k base -> 7.2k, output 353k, folds 2762, max error 10 voxels
+    /// (the coarse mesh bridges the sulci and projection does not pull it back into them). >= 0.
+    double guardedBaseEdgeVoxels = 0.0;
+    /// Triangle budget: the fit stops refining before the leaf mesh would exceed this multiple of the
+    /// marching-cubes triangle count of level 0 (estimated as the base mesh's raw MC count times 4^L), so
+    /// that noise (a noisy MRI surface exceeds any sub-voxel epsilon everywhere) cannot blow the output up
+    /// beyond the reference (brain, before: 2.0M triangles vs MC's 355k); > 0; applied as
+    /// FitOptions::maxTriangles when smaller.
+    double maxTrianglesOfMC = 1.0;
     FitOptions fit;               ///< the level schedule (and the progress callback)
 };
 

@@ -207,8 +207,11 @@ SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const
     }
     // Index units -> world units: thresholds compare areas in voxels^2 of this level.
     const double h = phi.voxelSize()[0];
+    // Significant = at least speckAreaFraction of the whole surface (the benchmark's 0.1% rule) and at
+    // least speckMinArea; the largest component always counts.
     const double maxArea = *std::max_element(area.begin(), area.end());
-    const double minArea = std::max(options.speckAreaFraction * maxArea, options.speckMinArea);
+    const double totalArea = std::accumulate(area.begin(), area.end(), 0.0);
+    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea);
     for (size_t c = 0; c < V.size(); ++c) {
         if (area[c] < minArea && area[c] < maxArea) {
             ++topo.specks;

@@ -27,8 +27,12 @@
 /// object's bounding box (significant components of S^0), (b) l < maxLevels, and (c) the topology guard
 /// passes: the marching-cubes surface of phi^l at 0 has the same number of significant components and
 /// the same Euler characteristic (summed over them) as level 0's. A component is significant when its area
-/// is at least speckAreaFraction of the largest component's area and at least speckMinArea voxels (of that
-/// level) squared: specks of noise (common in MRI and CT) are ignored so that real scans get several levels.
+/// is at least speckAreaFraction of the whole surface's area (0.1%, the benchmark's rule) and at least
+/// speckMinArea voxels (of that level) squared: specks of noise (common in MRI and CT) are ignored.
+/// Measured on the real scans (significant components / genus per level 0..4): MRI brain 2/29 (1/29 at
+/// 1%), 1/7, 1/0, 1/0, 1/0; CT skull 1/3, 2/2, 2/1, 2/0, 1/0. Max dilation closes the brain's sulcal
+/// handles and merges/splits the skull's thin bone already at level 1, so the guard keeps one level on
+/// both (it tolerates no change on significant components); see ExtractOptions::guardedBaseEdgeVoxels.
 /// Cost: one pass O(active voxels of f^0) for the pyramid (each level costs 1/8 of the previous); the
 /// automatic rule adds one volumeToMesh per level, level 0's being the largest (O(surface voxels)).
 
@@ -45,7 +49,7 @@ struct PyramidOptions
     int maxLevels = 6;               ///< automatic: at most this many levels (1..16)
     int minVoxelsAcross = 8;         ///< automatic: voxels of the coarsest level across the object (>= 1)
     bool topologyGuard = true;       ///< automatic: refuse levels whose surface topology differs from level 0's
-    double speckAreaFraction = 0.01; ///< guard: components below this fraction of the largest one are specks (0..1)
+    double speckAreaFraction = 0.001; ///< guard: components below this fraction of the surface area are specks (0..1)
     double speckMinArea = 64.0;      ///< guard: components below this area (voxels^2 of the level measured) are specks (>= 0)
 };
 

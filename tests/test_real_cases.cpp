@@ -1,0 +1,92 @@
+/// @file test_real_cases.cpp
+/// Regression tests for behaviour first seen on real scans (MRI brain, CT skull): a noisy surface makes
+/// every triangle exceed a sub-voxel epsilon, and the refinement used to multiply the output far beyond
+/// the marching-cubes count (brain: 2.0M triangles vs MC's 355k). The triangle budget of fit.h
+/// (ExtractOptions::maxTrianglesOfMC) bounds it.
+
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/fit.h"
+#include "vdb_isofit/volume.h"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstdint>
+
+using namespace vdb_isofit;
+
+namespace {
+
+/// Deterministic noise in [-1, 1] from the voxel index (integer hash).
+double hash_noise(int i, int j, int k)
+{
+    uint32_t h = uint32_t(i) * 73856093u ^ uint32_t(j) * 19349663u ^ uint32_t(k) * 83492791u;
+    h ^= h >> 13;
+    h *= 0x5bd1e995u;
+    h ^= h >> 15;
+    return double(h & 0xffffu) / 32767.5 - 1.0;
+}
+
+/// CT-like fog volume of a sphere at 64^3: material 1000, air 0, a ramp about 2 voxels wide, noise of
+/// +-amplitude (input units) on every voxel. Iso 500.
+Volume noisy_sphere(double radius, double amplitude)
+{
+    auto g = openvdb::FloatGrid::create(0.0f);
+    g->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
+    auto acc = g->getAccessor();
+    for (int i = -32; i < 32; ++i)
+        for (int j = -32; j < 32; ++j)
+            for (int k = -32; k < 32; ++k) {
+                const double r = std::sqrt(double(i * i + j * j + k * k));
+                const double v = 1000.0 / (1.0 + std::exp((r - radius) / 0.5)) + amplitude * hash_noise(i, j, k);
+                acc.setValue(openvdb::Coord(i, j, k), float(v));
+            }
+    VolumeOptions vo;
+    vo.iso = 500.0;
+    return make_volume(g, vo);
+}
+
+} // namespace
+
+TEST_CASE("real cases: a noisy surface does not blow the output up beyond the MC count", "[real_cases]")
+{
+    const Volume vol = noisy_sphere(20.0, 300.0);
+    ExtractOptions o;
+    o.pyramid.levels = 1;           // as on the scans where the topology guard refuses every level
+    o.fit.epsilonVoxels = 0.02;     // far below the noise: every triangle exceeds it
+    o.fit.minEdgeVoxels = 0.1;      // and the size floor does not stop refinement either
+    const FitResult r = extract(vol, o);
+    const FitStats& st = r.stats;
+    INFO("MC " << st.baseTrianglesRaw << ", output " << st.triangles << ", stop: " << st.stopReason);
+    REQUIRE(st.levels == 1);
+    CHECK(st.triangles <= size_t(o.maxTrianglesOfMC * double(st.baseTrianglesRaw)));
+    ValidateOptions topologyOnly;
+    topologyOnly.checkGeometry = false; // as the pipeline's own check: closed, manifold, oriented
+    const ValidationReport rep = validate(r.mesh, topologyOnly);
+    INFO(rep.message);
+    CHECK(rep.ok());
+    const MeshTopology topo = mesh_topology(r.mesh);
+    CHECK(topo.genus == 0);
+    CHECK(st.error.meanVoxels < 0.15);
+
+    SECTION("without the budget (as before) the output exceeds the MC count")
+    {
+        ExtractOptions old = o;
+        old.maxTrianglesOfMC = 1000.0;
+        const FitResult t = extract(vol, old);
+        INFO("MC " << t.stats.baseTrianglesRaw << ", output " << t.stats.triangles);
+        CHECK(t.stats.triangles > t.stats.baseTrianglesRaw);
+    }
+    SECTION("the budget is an option")
+    {
+        ExtractOptions tight = o;
+        tight.maxTrianglesOfMC = 0.5;
+        const FitResult t = extract(vol, tight);
+        // refinement stops at the budget; the base mesh itself is never cut
+        CHECK(t.stats.triangles == t.stats.baseTriangles);
+        CHECK(t.stats.baseTriangles > size_t(0.5 * double(t.stats.baseTrianglesRaw)));
+        ExtractOptions bad = o;
+        bad.maxTrianglesOfMC = 0.0;
+        CHECK_THROWS_AS(extract(vol, bad), OptionError);
+    }
+}
