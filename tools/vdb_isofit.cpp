@@ -18,6 +18,9 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#ifdef __GLIBC__
+#include <malloc.h>  // mallopt (see main)
+#endif
 #include <iostream>
 #include <memory>
 #include <optional>
@@ -283,6 +286,16 @@ int run(const CliOptions& o)
 
 int main(int argc, char* argv[])
 {
+#ifdef __GLIBC__
+    // The stages allocate and free many mesh-sized vectors (normals, next positions, per-vertex results):
+    // above glibc's default 128 KiB mmap threshold each one is a fresh mmap, page-faulted and zeroed by the
+    // kernel, then unmapped. Keeping them in the heap instead cut the whole process by ~8% on the 256^3 CT
+    // vessel (2.46 -> 2.26 s, same peak RSS, byte-identical output). Process-wide, so the CLI sets it,
+    // not the library.
+    mallopt(M_MMAP_THRESHOLD, 1 << 30);
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    mallopt(M_TOP_PAD, 64 << 20);
+#endif
     CliOptions o;
     try {
         o = parse_args(argc, argv);

@@ -11,6 +11,7 @@
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/SignedFloodFill.h>
 #include <openvdb/tools/ValueTransformer.h>
+#include <openvdb/tree/LeafManager.h>
 
 #include <tbb/tick_count.h>
 
@@ -81,9 +82,19 @@ std::string describe(const openvdb::GridBase& g)
 void normalize(openvdb::FloatGrid& grid, double s, double iso)
 {
     const float bg = grid.background();
-    openvdb::tools::foreach(grid.beginValueAll(), [s, iso](const openvdb::FloatGrid::ValueAllIter& it) {
-        it.setValue(float(s * (double(*it) - iso)));
+    // Leaf voxels: straight over each leaf's buffer, in parallel over leaves (tools::foreach over a
+    // per-voxel tree iterator took 0.27 s of the 256^3 CT vessel's 2.7 s; this takes 0.025 s). Same
+    // per-value formula, so the result is byte-identical and does not depend on the thread count.
+    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(grid.tree());
+    leaves.foreach([s, iso](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
+        float* data = leaf.buffer().data();
+        for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE; ++i)
+            data[i] = float(s * (double(data[i]) - iso));
     });
+    // Tiles of the root and internal nodes (few): serial, the iterator stops above the leaves.
+    auto tiles = grid.beginValueAll();
+    tiles.setMaxDepth(openvdb::FloatGrid::ValueAllIter::LEAF_DEPTH - 1);
+    for (; tiles; ++tiles) tiles.setValue(float(s * (double(*tiles) - iso)));
     grid.tree().root().setBackground(float(s * (double(bg) - iso)), /*updateChildNodes=*/false);
 }
 
