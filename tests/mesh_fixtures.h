@@ -2,10 +2,22 @@
 // Hand-made closed meshes with known combinatorics, shared by the mesh, hierarchy and mesh_io tests.
 #include "vdb_isofit/mesh.h"
 
+#include <algorithm>
 #include <cmath>
+#include <set>
+#include <utility>
 
 namespace vdb_isofit {
 namespace fixtures {
+
+/// Number of distinct undirected edges (the E of V - E + F), by brute force for the tests.
+inline size_t edge_count(const Mesh& m)
+{
+    std::set<std::pair<int, int>> e;
+    for (const Tri& t : m.triangles)
+        for (int i = 0; i < 3; ++i) e.insert({std::min(t[i], t[(i + 1) % 3]), std::max(t[i], t[(i + 1) % 3])});
+    return e.size();
+}
 
 /// Regular-ish tetrahedron, outward winding. V=4 E=6 F=4.
 inline Mesh tetrahedron()

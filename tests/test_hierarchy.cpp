@@ -16,14 +16,6 @@ using namespace vdb_isofit::fixtures;
 
 namespace {
 
-size_t edge_count(const Mesh& m)
-{
-    std::set<std::pair<int, int>> e;
-    for (const Tri& t : m.triangles)
-        for (int i = 0; i < 3; ++i) e.insert({std::min(t[i], t[(i + 1) % 3]), std::max(t[i], t[(i + 1) % 3])});
-    return e.size();
-}
-
 // Deterministic generator independent of the standard library's distributions.
 struct Lcg
 {

@@ -14,14 +14,6 @@ using namespace vdb_isofit::fixtures;
 
 namespace {
 
-size_t edge_count(const Mesh& m)
-{
-    std::set<std::pair<int, int>> e;
-    for (const Tri& t : m.triangles)
-        for (int i = 0; i < 3; ++i) e.insert({std::min(t[i], t[(i + 1) % 3]), std::max(t[i], t[(i + 1) % 3])});
-    return e.size();
-}
-
 // Every ring entry k of v must satisfy: ringFaces[k] is the triangle (v, ring[k], ring[k+1]) in this
 // cyclic order (which is what "counter-clockwise seen from outside" means for outward-wound triangles).
 void check_adjacency(const Mesh& m)
