@@ -7,10 +7,16 @@
 #include <catch2/catch.hpp>
 #include <openvdb/io/File.h>
 #include <openvdb/tools/SignedFloodFill.h>
+#include <openvdb/tools/ValueTransformer.h>
+#include <openvdb/tools/VolumeToMesh.h>
 
 #include <filesystem>
 #include <fstream>
+#include <array>
+#include <functional>
+#include <numeric>
 #include <random>
+#include <set>
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
@@ -207,4 +213,144 @@ TEST_CASE("bad input through the library: typed exceptions with one-line message
     CHECK_THROWS_AS(make_volume(fr, VolumeOptions{"", 500.0}), InputError);
     CHECK_THROWS_AS(make_volume(openvdb::GridBase::ConstPtr()), InputError);
     CHECK_THROWS_AS(make_volume(density, VolumeOptions{"", std::nan("")}), OptionError);
+}
+
+namespace {
+
+struct PolyTopology
+{
+    size_t points = 0, polygons = 0;
+    long euler = 0;
+    int components = 0;
+    double signedVolume = 0.0;  ///< divergence theorem over the polygons (fan-split): > 0 when wound outward
+};
+
+PolyTopology poly_topology(const std::vector<openvdb::Vec3s>& P, const std::vector<openvdb::Vec3I>& T,
+                           const std::vector<openvdb::Vec4I>& Q)
+{
+    PolyTopology t;
+    t.points = P.size();
+    t.polygons = T.size() + Q.size();
+    std::vector<int> parent(P.size());
+    std::iota(parent.begin(), parent.end(), 0);
+    std::function<int(int)> find = [&](int x) { return parent[x] == x ? x : parent[x] = find(parent[x]); };
+    std::set<std::pair<unsigned, unsigned>> edges;
+    std::vector<char> used(P.size(), 0);
+    auto poly = [&](const unsigned* v, int n) {
+        for (int k = 0; k < n; ++k) {
+            const unsigned a = v[k], b = v[(k + 1) % n];
+            used[a] = 1;
+            parent[find(int(a))] = find(int(b));
+            edges.insert({std::min(a, b), std::max(a, b)});
+        }
+        for (int k = 1; k + 1 < n; ++k) {
+            const openvdb::Vec3d a(P[v[0]]), b(P[v[k]]), c(P[v[k + 1]]);
+            t.signedVolume += a.dot(b.cross(c)) / 6.0;
+        }
+    };
+    for (const auto& x : T) poly(x.asPointer(), 3);
+    for (const auto& x : Q) poly(x.asPointer(), 4);
+    std::set<int> roots;
+    long V = 0;
+    for (size_t i = 0; i < P.size(); ++i)
+        if (used[i]) {
+            ++V;
+            roots.insert(find(int(i)));
+        }
+    t.components = int(roots.size());
+    t.euler = V - long(edges.size()) + long(t.polygons);
+    return t;
+}
+
+} // namespace
+
+TEST_CASE("marching_cubes: the topology OpenVDB's mesher gives on the input grid, wound outward", "[volume]")
+{
+    // Random density (white noise) has many ambiguous cells, where meshing phi instead of the density
+    // connects the other side; marching_cubes must reproduce volumeToMesh on the input exactly.
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u(0.0f, 1000.0f);
+    auto f = openvdb::FloatGrid::create(0.0f);
+    auto acc = f->getAccessor();
+    for (int i = 2; i < 22; ++i)
+        for (int j = 2; j < 22; ++j)
+            for (int k = 2; k < 22; ++k) acc.setValue({i, j, k}, u(rng));
+    VolumeOptions vo;
+    vo.iso = 500.0;
+    const Volume fog = make_volume(f, vo);
+    REQUIRE(phi_is_density(*fog.phi));
+
+    std::vector<openvdb::Vec3s> P;
+    std::vector<openvdb::Vec3I> T;
+    std::vector<openvdb::Vec4I> Q;
+    openvdb::tools::volumeToMesh(*f, P, T, Q, 500.0, 0.0, false);
+    const PolyTopology ref = poly_topology(P, T, Q);
+
+    const IsoPolygons mc = marching_cubes(*fog.phi);
+    CHECK(mc.isoShift == 0.0);
+    const PolyTopology got = poly_topology(mc.points, mc.triangles, mc.quads);
+    CHECK(got.points == ref.points);
+    CHECK(got.polygons == ref.polygons);
+    CHECK(got.euler == ref.euler);
+    CHECK(got.components == ref.components);
+    CHECK(got.signedVolume > 0.0);  // outward: the material is above the iso-value, inside the noise box
+
+    // Meshing phi as it is resolves the ambiguous cells the other way: the test above can tell them apart.
+    auto tagged = fog.phi->deepCopy();
+    tagged->setGridClass(openvdb::GRID_LEVEL_SET);
+    const IsoPolygons other = marching_cubes(*tagged);
+    const PolyTopology alt = poly_topology(other.points, other.triangles, other.quads);
+    CHECK(alt.polygons == ref.polygons);
+    CHECK((alt.euler != ref.euler || alt.components != ref.components));
+    CHECK(alt.signedVolume > 0.0);
+
+    // A level set is meshed as it is: same as volumeToMesh on it.
+    auto ls = f->deepCopy();
+    openvdb::tools::foreach(ls->beginValueAll(),
+                            [](const openvdb::FloatGrid::ValueAllIter& it) { it.setValue(500.0f - *it); });
+    ls->tree().root().setBackground(500.0f, false);
+    ls->setGridClass(openvdb::GRID_LEVEL_SET);
+    const Volume lsv = make_volume(ls);
+    REQUIRE_FALSE(phi_is_density(*lsv.phi));
+    P.clear(); T.clear(); Q.clear();
+    openvdb::tools::volumeToMesh(*ls, P, T, Q, 0.0, 0.0, false);
+    const PolyTopology lref = poly_topology(P, T, Q);
+    const PolyTopology lgot = poly_topology(marching_cubes(*lsv.phi).points, marching_cubes(*lsv.phi).triangles,
+                                            marching_cubes(*lsv.phi).quads);
+    CHECK(lgot.polygons == lref.polygons);
+    CHECK(lgot.euler == lref.euler);
+    CHECK(lgot.components == lref.components);
+    CHECK(lgot.euler == alt.euler);  // same field, same side
+    CHECK(lgot.signedVolume > 0.0);
+}
+
+TEST_CASE("marching_cubes: samples exactly at the iso-value count as inside, points stay distinct", "[volume]")
+{
+    // Integer density with an integer iso: many samples equal it.
+    std::mt19937 rng(11);
+    std::uniform_int_distribution<int> u(0, 4);
+    auto f = openvdb::FloatGrid::create(0.0f);
+    auto acc = f->getAccessor();
+    for (int i = 1; i < 15; ++i)
+        for (int j = 1; j < 15; ++j)
+            for (int k = 1; k < 15; ++k) acc.setValue({i, j, k}, float(u(rng)));
+    VolumeOptions vo;
+    vo.iso = 2.0;
+    const Volume fog = make_volume(f, vo);
+    const IsoPolygons mc = marching_cubes(*fog.phi);
+    CHECK(mc.isoShift > 0.0);
+    CHECK(mc.isoShift < 1e-3 * (fog.phiMax - fog.phiMin));
+    // Samples equal to the iso count as material, as in OpenVDB on the density (value < iso is outside):
+    // same polygons as volumeToMesh on the density at the iso-value itself.
+    std::vector<openvdb::Vec3s> P;
+    std::vector<openvdb::Vec3I> T;
+    std::vector<openvdb::Vec4I> Q;
+    openvdb::tools::volumeToMesh(*f, P, T, Q, 2.0, 0.0, false);
+    const PolyTopology ref = poly_topology(P, T, Q);
+    const PolyTopology got = poly_topology(mc.points, mc.triangles, mc.quads);
+    CHECK(got.polygons == ref.polygons);
+    // distinct points: no two share a position
+    std::set<std::array<float, 3>> pos;
+    for (const auto& p : mc.points) pos.insert({p[0], p[1], p[2]});
+    CHECK(pos.size() == mc.points.size());
 }

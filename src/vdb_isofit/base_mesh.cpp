@@ -2,6 +2,7 @@
 
 #include "vdb_isofit/decimate.h"
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/volume.h"
 
 #include <openvdb/tools/VolumeToMesh.h>
 
@@ -368,44 +369,13 @@ Mesh extract_base_mesh(const openvdb::FloatGrid& phi, const BaseMeshOptions& opt
                          "resample it to uniform voxels");
     const double vs = phi.voxelSize()[0];
 
-    std::vector<openvdb::Vec3s> points;
-    std::vector<openvdb::Vec3I> triangles;
-    std::vector<openvdb::Vec4I> quads;
-    // volumeToMesh picks its winding from the grid class (it assumes "inside is above the iso-value" for
-    // every class but GRID_LEVEL_SET). Our phi is inside-below-zero whatever its class, so mesh a shallow
-    // copy (shared tree) tagged as a level set: the class changes nothing but the winding, which is then
-    // always inward and reversed below.
-    openvdb::FloatGrid::ConstPtr tagged = phi.copy();
-    openvdb::ConstPtrCast<openvdb::FloatGrid>(tagged)->setGridClass(openvdb::GRID_LEVEL_SET);
-    // Samples exactly at the iso-value (integer scans with an integer iso, clamped backgrounds) make
-    // volumeToMesh emit coincident points whose welding pinches the surface. Meshing at iso + delta, with
-    // delta a tiny fraction of the field's range that no sample equals, keeps every point distinct
-    // (those samples count as inside: the enclosing side); the tiny triangles this leaves are removed by
-    // the decimation. The surface moves by delta / |grad phi|, far below a voxel.
-    double iso = opt.isoValue;
-    {
-        bool exact = false;
-        double maxAbs = 0.0;
-        for (auto it = phi.cbeginValueOn(); it; ++it) {
-            const double v = double(*it) - opt.isoValue;
-            if (v == 0.0) exact = true;
-            maxAbs = std::max(maxAbs, std::abs(v));
-        }
-        if (exact && maxAbs > 0) {
-            double delta = 1e-4 * maxAbs;
-            for (int tries = 0; tries < 8; ++tries) {
-                bool hit = false;
-                const float target = float(opt.isoValue + delta);
-                for (auto it = phi.cbeginValueOn(); it && !hit; ++it) hit = (*it == target);
-                if (!hit) break;
-                delta *= 1.37;
-            }
-            iso = double(float(opt.isoValue + delta));
-            st.isoShift = iso - opt.isoValue;
-        }
-    }
-    openvdb::tools::volumeToMesh(*tagged, points, triangles, quads, iso, /*adaptivity=*/0.0,
-                                 /*relaxDisorientedTriangles=*/false);
+    // Marching cubes as OpenVDB's mesher sees the input (ambiguous cells, samples exactly at the iso-value:
+    // see marching_cubes() in volume.h); the tiny triangles an iso shift leaves are removed by the decimation.
+    IsoPolygons mc = marching_cubes(phi, opt.isoValue);
+    st.isoShift = mc.isoShift;
+    const std::vector<openvdb::Vec3s>& points = mc.points;
+    const std::vector<openvdb::Vec3I>& triangles = mc.triangles;
+    const std::vector<openvdb::Vec4I>& quads = mc.quads;
     st.rawQuads = quads.size() + triangles.size();
     st.rawVertices = points.size();
 
@@ -415,8 +385,8 @@ Mesh extract_base_mesh(const openvdb::FloatGrid& phi, const BaseMeshOptions& opt
     const double tiny = 1e-20 * vs * vs * vs * vs;
     std::vector<Tri> T;
     T.reserve(2 * quads.size() + triangles.size());
-    // volumeToMesh's winding is inward for phi < 0 inside: reverse every polygon (swap two corners)
-    for (const auto& t : triangles) T.push_back(Tri{int(t[0]), int(t[2]), int(t[1])});
+    // polygons come wound outward
+    for (const auto& t : triangles) T.push_back(Tri{int(t[0]), int(t[1]), int(t[2])});
     for (const auto& q : quads) {
         const int a = int(q[0]), b = int(q[1]), c = int(q[2]), d = int(q[3]);
         bool diag02 = (P[a] - P[c]).lengthSqr() <= (P[b] - P[d]).lengthSqr();
@@ -425,11 +395,11 @@ Mesh extract_base_mesh(const openvdb::FloatGrid& phi, const BaseMeshOptions& opt
         if (diag02 && degen02 && !degen13) diag02 = false;
         else if (!diag02 && degen13 && !degen02) diag02 = true;
         if (diag02) {
-            T.push_back(Tri{a, c, b});
-            T.push_back(Tri{a, d, c});
+            T.push_back(Tri{a, b, c});
+            T.push_back(Tri{a, c, d});
         } else {
-            T.push_back(Tri{a, d, b});
-            T.push_back(Tri{b, d, c});
+            T.push_back(Tri{a, b, d});
+            T.push_back(Tri{b, c, d});
         }
     }
     st.rawTriangles = T.size();

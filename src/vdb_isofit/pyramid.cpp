@@ -9,6 +9,7 @@
 #include "vdb_isofit/pyramid.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/volume.h"
 
 #include <openvdb/tools/Prune.h>
 #include <openvdb/tools/VolumeToMesh.h>
@@ -140,10 +141,12 @@ openvdb::FloatGrid::Ptr max_dilate(const openvdb::FloatGrid& fine)
 SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const PyramidOptions& options)
 {
     (void)h0;
-    std::vector<openvdb::Vec3s> points;
-    std::vector<openvdb::Vec3I> tris;
-    std::vector<openvdb::Vec4I> quads;
-    openvdb::tools::volumeToMesh(phi, points, tris, quads, /*isovalue=*/0.0, /*adaptivity=*/0.0);
+    // As OpenVDB's mesher sees the input (ambiguous cells resolved on the density's side for fog inputs):
+    // the guard compares against the topology a user's marching cubes gives.
+    IsoPolygons mc = marching_cubes(phi, 0.0);
+    const std::vector<openvdb::Vec3s>& points = mc.points;
+    const std::vector<openvdb::Vec3I>& tris = mc.triangles;
+    const std::vector<openvdb::Vec4I>& quads = mc.quads;
     SurfaceTopology topo;
     topo.triangles = tris.size() + 2 * quads.size();
     if (topo.triangles == 0) return topo;

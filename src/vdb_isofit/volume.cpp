@@ -11,8 +11,10 @@
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/SignedFloodFill.h>
 #include <openvdb/tools/ValueTransformer.h>
+#include <openvdb/tools/VolumeToMesh.h>
 #include <openvdb/tree/LeafManager.h>
 
+#include <tbb/parallel_reduce.h>
 #include <tbb/tick_count.h>
 
 #include <algorithm>
@@ -313,5 +315,85 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
 }
 
 } // namespace
+
+bool phi_is_density(const openvdb::FloatGrid& phi) { return phi.getGridClass() != openvdb::GRID_LEVEL_SET; }
+
+namespace {
+
+struct ExactScan
+{
+    bool exact = false;
+    double maxAbs = 0.0;
+};
+
+/// Any active sample equal to iso, and the largest |value - iso|, over leaves and tiles in parallel.
+ExactScan scan_exact(const openvdb::FloatGrid& phi, double iso)
+{
+    openvdb::tree::LeafManager<const openvdb::FloatTree> leaves(phi.tree());
+    ExactScan tiles;
+    auto it = phi.cbeginValueOn();
+    it.setMaxDepth(openvdb::FloatGrid::ValueOnCIter::LEAF_DEPTH - 1);
+    for (; it; ++it) {
+        const double v = double(*it) - iso;
+        tiles.exact |= (v == 0.0);
+        tiles.maxAbs = std::max(tiles.maxAbs, std::abs(v));
+    }
+    return tbb::parallel_reduce(
+        leaves.leafRange(), tiles,
+        [&](const auto& range, ExactScan acc) {
+            for (auto leaf = range.begin(); leaf; ++leaf)
+                for (auto v = leaf->cbeginValueOn(); v; ++v) {
+                    const double d = double(*v) - iso;
+                    acc.exact |= (d == 0.0);
+                    acc.maxAbs = std::max(acc.maxAbs, std::abs(d));
+                }
+            return acc;
+        },
+        [](ExactScan a, const ExactScan& b) {
+            a.exact |= b.exact;
+            a.maxAbs = std::max(a.maxAbs, b.maxAbs);
+            return a;
+        });
+}
+
+} // namespace
+
+IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi)
+{
+    IsoPolygons out;
+    double iso = isoPhi;
+    const ExactScan scan = scan_exact(phi, isoPhi);
+    if (scan.exact && scan.maxAbs > 0) {
+        double delta = 1e-4 * scan.maxAbs;
+        for (int tries = 0; tries < 8; ++tries) {
+            const float target = float(isoPhi + delta);
+            if (!scan_exact(phi, double(target)).exact) break;
+            delta *= 1.37;
+        }
+        iso = double(float(isoPhi + delta));
+        out.isoShift = iso - isoPhi;
+    }
+    // volumeToMesh picks its winding from the grid class ("inside is above the iso-value" for every class
+    // but GRID_LEVEL_SET), so the grid it meshes is tagged as a level set: its polygons are then wound
+    // towards the side below the iso-value.
+    if (phi_is_density(phi)) {
+        // The density's side: g = -phi meshed at -iso, g < -iso being phi's outside, so the polygons come
+        // wound outward for phi already; samples equal to isoPhi are on g's inside-the-material side.
+        openvdb::FloatGrid::Ptr g = phi.deepCopy();
+        normalize(*g, -1.0, 0.0);  // exact negation of every value and the background
+        g->setGridClass(openvdb::GRID_LEVEL_SET);
+        openvdb::tools::volumeToMesh(*g, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
+                                     /*relaxDisorientedTriangles=*/false);
+    } else {
+        openvdb::FloatGrid::ConstPtr tagged = phi.copy();  // shallow: shares the tree
+        openvdb::ConstPtrCast<openvdb::FloatGrid>(tagged)->setGridClass(openvdb::GRID_LEVEL_SET);
+        openvdb::tools::volumeToMesh(*tagged, out.points, out.triangles, out.quads, iso, /*adaptivity=*/0.0,
+                                     /*relaxDisorientedTriangles=*/false);
+        // wound towards phi < 0, the inside: reverse every polygon
+        for (auto& t : out.triangles) std::swap(t[1], t[2]);
+        for (auto& q : out.quads) std::swap(q[1], q[3]);
+    }
+    return out;
+}
 
 } // namespace vdb_isofit

@@ -78,6 +78,32 @@ struct Volume
     double to_input_units(double phiValue) const { return iso + sign * phiValue; }
 };
 
+/// Marching-cubes polygons of {phi = isoPhi} (OpenVDB volumeToMesh, adaptivity 0), wound outward
+/// (counter-clockwise seen from phi > 0), in phi's world units.
+struct IsoPolygons
+{
+    std::vector<openvdb::Vec3s> points;
+    std::vector<openvdb::Vec3I> triangles;
+    std::vector<openvdb::Vec4I> quads;
+    double isoShift = 0.0;  ///< phi units: isoPhi + isoShift was meshed (non-zero when samples equal isoPhi)
+};
+
+/// true when phi came from a fog/density input (read_volume() tags phi GRID_LEVEL_SET only for level-set
+/// inputs, and the pyramid keeps the class).
+bool phi_is_density(const openvdb::FloatGrid& phi);
+
+/// Marching cubes of phi as OpenVDB's own mesher sees the *input* grid, so that the surface's topology is
+/// the one a user gets from volumeToMesh on their .vdb. Why it matters: volumeToMesh resolves ambiguous
+/// cells (two diagonal corners on one side) by its sign convention, values below the iso-value being the
+/// "set" side; meshing phi (inside below 0) instead of the density (inside above iso) connects the other
+/// side there. On the Colin27 brain that is 82 components / genus 29 against 103 / 16. So a density's phi
+/// is meshed negated (a copy of its tree: O(active voxels)), a level set's as it is.
+/// Samples exactly at isoPhi (integer scans with an integer iso) would make coincident points whose welding
+/// pinches the surface: the iso is then moved by a tiny delta (1e-4 of the largest |phi - isoPhi|, grown
+/// until no sample equals it) so that those samples count as inside, as OpenVDB counts samples equal to
+/// the iso-value of a density. Cost: the volumeToMesh plus one or two parallel passes over the voxels.
+IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi = 0.0);
+
 /// Names and value types of the grids in a .vdb file ("name [float]", ...). Reads metadata only.
 /// Throws InputError when the file is missing, unreadable or not a .vdb.
 std::vector<std::string> list_grids(const std::string& path);
