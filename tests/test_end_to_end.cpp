@@ -173,6 +173,34 @@ TEST_CASE("end to end: the same mesh for 1 and 2 threads", "[end_to_end]")
     CHECK(a.stats.error.maxWorld == b.stats.error.maxWorld);
 }
 
+TEST_CASE("end to end: anisotropic voxels, fitted in index space, land on the input's surface", "[end_to_end]")
+{
+    // CT-like spacing 0.5 x 0.5 x 0.8, and the same mirrored in x (a scanner's flipped axis).
+    const TestShape shape = standard_shape(ShapeKind::Torus, 40);  // 40 world units: 80 x 80 x 50 voxels
+    for (double sx : {0.5, -0.5}) {
+        CAPTURE(sx);
+        auto xf = openvdb::math::Transform::createLinearTransform(1.0);
+        xf->preScale(openvdb::Vec3d(sx, 0.5, 0.8));
+        const Volume vol = make_volume(make_fog_grid(shape, xf), VolumeOptions{"", 500.0});
+        REQUIRE(vol.inputTransform);
+        const FitResult r = extract(vol, ExtractOptions{});
+        const Mesh& m = r.mesh;
+        const ValidationReport rep = validate(m);
+        INFO(rep.message);
+        CHECK(rep.ok());
+        CHECK(enclosed_volume(m) > 0.0);  // outward in the input's world, mirrored or not
+        CHECK(enclosed_volume(r.baseMesh) > 0.0);
+        const MeshTopology topo = mesh_topology(m);
+        CHECK(topo.components == shape.components);
+        CHECK(topo.euler == shape.eulerCharacteristic);
+        // vertices on the analytic torus, in world units, within a tenth of the coarsest spacing
+        double worst = 0.0;
+        for (const Vec3& p : m.points) worst = std::max(worst, std::abs(shape.sdf(p)));
+        CHECK(worst < 0.1 * 0.8);
+        CHECK(r.stats.error.maxVoxels < r.stats.epsilonVoxels + 0.05);
+    }
+}
+
 TEST_CASE("end to end: bad options give clear errors", "[end_to_end]")
 {
     const TestShape shape = standard_shape(ShapeKind::Sphere, 32);

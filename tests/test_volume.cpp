@@ -109,7 +109,7 @@ TEST_CASE("fog and level-set versions of the same shape give the same S^0 within
     }
 }
 
-TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled to cubic", "[volume]")
+TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled to cubic on request", "[volume]")
 {
     const TestShape shape = standard_shape(ShapeKind::Sphere, 40);
     auto fg = make_level_set_grid(shape, 1.0);
@@ -133,8 +133,10 @@ TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled 
         auto g = ls ? make_level_set_grid(s2, xf, 4.0) : make_fog_grid(s2, xf);
         VolumeOptions vo;
         vo.iso = ls ? 0.0 : 500.0;
+        vo.anisotropy = Anisotropy::Resample;
         const Volume a = make_volume(g, vo);
         CHECK(a.resampled);
+        CHECK_FALSE(a.inputTransform);
         CHECK(a.voxelSize == Approx(0.5));
         CHECK(a.phi->transform().hasUniformScale());
         CHECK(a.inputVoxelSize[2] == Approx(1.25));
@@ -150,6 +152,59 @@ TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled 
         }
         CHECK(worst < 0.1 * 1.25);  // a tenth of the coarsest input spacing
     }
+}
+
+TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index space, mapped back exactly",
+          "[volume]")
+{
+    auto xf = openvdb::math::Transform::createLinearTransform(1.0);
+    xf->preScale(openvdb::Vec3d(0.5, 0.5, 1.25));
+    xf->postTranslate(openvdb::Vec3d(3.0, -2.0, 1.0));
+    const Vec3 c0(3.0, -2.0, 1.0);
+    const TestShape s2 = sphere_shape(9.0, c0);
+    for (bool ls : {true, false}) {
+        CAPTURE(ls);
+        auto g = ls ? make_level_set_grid(s2, xf, 4.0) : make_fog_grid(s2, xf);
+        VolumeOptions vo;
+        vo.iso = ls ? 0.0 : 500.0;
+        const Volume a = make_volume(g, vo);
+        CHECK_FALSE(a.resampled);
+        REQUIRE(a.inputTransform);
+        CHECK(a.activeVoxels == g->activeVoxelCount());  // no new samples
+        CHECK(a.voxelSize == Approx(0.5));
+        CHECK(a.phi->transform().hasUniformScale());
+        CHECK_FALSE(a.input_world_mirrors());
+        // index i of phi's working space is index i of the input: the map is the input's transform
+        for (const openvdb::Vec3d ijk : {openvdb::Vec3d(0, 0, 0), openvdb::Vec3d(3, -7, 11), openvdb::Vec3d(-5, 2, 9)}) {
+            const openvdb::Vec3d w = a.to_input_world(a.phi->transform().indexToWorld(ijk));
+            const openvdb::Vec3d e = xf->indexToWorld(ijk);
+            CHECK((w - e).length() < 1e-9);
+        }
+        // S^0 in the working space, mapped to the world, is the sampled sphere: points of the analytic
+        // sphere pulled into the working space have |phi| within a tenth of the coarsest spacing.
+        const LevelField f = field_of(a);
+        const auto smp = f.sampler();
+        double worst = 0.0;
+        for (int i = 0; i < 500; ++i) {
+            const double th = 0.37 * i, ph = 0.11 * i;
+            const Vec3 dir(std::sin(ph) * std::cos(th), std::sin(ph) * std::sin(th), std::cos(ph));
+            const openvdb::Vec3d p = c0 + dir * 9.0;
+            const openvdb::Vec3d q = a.phi->transform().indexToWorld(xf->worldToIndex(p));
+            worst = std::max(worst, std::abs(smp.distance(q)));  // working-space units
+        }
+        CHECK(worst < 0.1 * 1.25);
+    }
+    // a mirroring transform is reported, so callers can keep meshes wound outward
+    auto mx = openvdb::math::Transform::createLinearTransform(1.0);
+    mx->preScale(openvdb::Vec3d(-0.5, 0.5, 1.25));
+    const Volume m = make_volume(make_fog_grid(sphere_shape(9.0), mx), VolumeOptions{"", 500.0});
+    REQUIRE(m.inputTransform);
+    CHECK(m.input_world_mirrors());
+    // refusing is still possible
+    VolumeOptions refuse;
+    refuse.iso = 500.0;
+    refuse.anisotropy = Anisotropy::Refuse;
+    CHECK_THROWS_AS(make_volume(make_fog_grid(sphere_shape(9.0), xf), refuse), InputError);
 }
 
 TEST_CASE("bad input through the library: typed exceptions with one-line messages", "[volume][errors]")

@@ -48,6 +48,8 @@ const char* kUsage =
     "  --stats FILE.json        write statistics (levels, counts, seconds per stage, error)\n"
     "  --write-pyramid FILE.vdb write every pyramid level and distance field (density_l*, distance_l*)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
+    "  --resample-anisotropic   resample non-cubic voxels to cubic (default: fit on the input's own\n"
+    "                           samples in index space and map the mesh through the grid's transform)\n"
     "  --quiet                  no progress on stderr\n"
     "  --help                   this text\n"
     "  --version                print the version\n"
@@ -79,6 +81,7 @@ struct CliOptions
     std::string stats;                  ///< --stats FILE.json
     std::string writePyramid;           ///< --write-pyramid FILE.vdb
     std::string baseMesh;               ///< --base-mesh FILE
+    bool resampleAnisotropic = false;   ///< --resample-anisotropic
     bool quiet = false;
     bool help = false;
     bool version = false;
@@ -133,6 +136,7 @@ CliOptions parse_args(int argc, char* argv[])
         else if (arg == "--stats") o.stats = value();
         else if (arg == "--write-pyramid") o.writePyramid = value();
         else if (arg == "--base-mesh") o.baseMesh = value();
+        else if (arg == "--resample-anisotropic") o.resampleAnisotropic = true;
         else if (arg == "--quiet" || arg == "-q") o.quiet = true;
         else if (arg.size() > 1 && arg[0] == '-') throw UsageError("unknown option " + arg);
         else if (o.input.empty()) o.input = arg;
@@ -187,6 +191,7 @@ int run(const CliOptions& o)
     VolumeOptions vo;
     vo.gridName = o.grid;
     vo.iso = o.iso;
+    if (o.resampleAnisotropic) vo.anisotropy = Anisotropy::Resample;
     const Volume vol = read_volume(o.input, vo);
     for (const auto& w : vol.warnings) progress("warning: " + w);
     const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();

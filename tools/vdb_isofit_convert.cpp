@@ -4,7 +4,7 @@
 //                      [--allow-oblique] [--quiet]
 //
 // The output holds one FloatGrid (default name "density", class fog volume) with the scan's values, its
-// voxel size (anisotropic voxels kept as they are; vdb_isofit resamples them) and its origin, and metadata
+// voxel size (anisotropic voxels kept as they are; vdb_isofit fits them in index space) and its origin, and metadata
 // naming the source. With --iso the iso-value is stored as float metadata "iso_value".
 // Exit status: 0 done, 2 usage error, 1 any other error (one line on stderr, no output file).
 #include "vdb_isofit/errors.h"

@@ -457,6 +457,15 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
 
     measure_output(h, fields[0], st.epsilonWorld, st);
     res.mesh = h.mesh();
+    // Anisotropic input fitted in its cubic index space (volume.h): the meshes go to the input's world last,
+    // after everything measured in the working space.
+    if (volume.inputTransform) {
+        for (Mesh* m : {&res.mesh, &res.baseMesh}) {
+            for (Vec3& p : m->points) p = volume.to_input_world(p);
+            if (volume.input_world_mirrors())
+                for (Tri& t : m->triangles) std::swap(t[1], t[2]);
+        }
+    }
     st.secondsTotal = seconds_since(tStart) + st.secondsRead + st.secondsPrepare;
     return res;
 }

@@ -5,6 +5,7 @@
 
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/pyramid.h"
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/ValueTransformer.h>
@@ -71,6 +72,9 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         });
         g->tree().root().setBackground(float(iso + s * double(bg)), false);
         g->setGridClass(volume.inputClass);
+        // Anisotropic input fitted in a cubic index space: the grids go out on the input's own transform
+        // (level l: its 2^l blocks), so they overlay the input and the meshes in Houdini or Blender.
+        if (volume.inputTransform) g->setTransform(level_transform(*volume.inputTransform, int(l)));
         g->setName("density_l" + std::to_string(l));
         add_meta(*g, volume, int(l), iso);
         grids.push_back(g);
@@ -85,6 +89,7 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         }
         openvdb::FloatGrid::Ptr g = d->deepCopy();
         g->setGridClass(openvdb::GRID_LEVEL_SET);
+        if (volume.inputTransform) g->setTransform(level_transform(*volume.inputTransform, int(l)));
         g->setName("distance_l" + std::to_string(l));
         add_meta(*g, volume, int(l), 0.0);
         grids.push_back(g);

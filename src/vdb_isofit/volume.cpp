@@ -268,10 +268,20 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     v.inputVoxelSize = vs;
     const double hmin = std::min({vs[0], vs[1], vs[2]}), hmax = std::max({vs[0], vs[1], vs[2]});
     const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale();
-    if (!cubic) {
-        if (!options.resampleAnisotropic)
-            throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
-                             fmt(vs[2]) + "); enable resampling or resample the grid to cubic voxels");
+    if (!cubic && options.anisotropy == Anisotropy::Refuse)
+        throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
+                         fmt(vs[2]) + "); allow them (index space or resampling) or resample the grid to cubic voxels");
+    if (!cubic && options.anisotropy == Anisotropy::IndexSpace) {
+        // Same samples, cubic working transform: the stages see cubic voxels; results are mapped back.
+        auto work = openvdb::math::Transform::createLinearTransform(hmin);
+        work->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
+        v.inputTransform = xform.copy();  // before setTransform: xform may be phi's own (read_volume owns it)
+        phi->setTransform(work);
+        v.warnings.push_back("anisotropic voxels " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+                             ": fitted on the input's samples in a cubic index space (voxel " + fmt(hmin) +
+                             "), vertices mapped to the input's transform; distances in the statistics are "
+                             "in that space");
+    } else if (!cubic) {
         auto target = openvdb::math::Transform::createLinearTransform(hmin);
         target->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
         auto out = openvdb::FloatGrid::create(phi->background());
@@ -315,6 +325,17 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
 }
 
 } // namespace
+
+bool Volume::input_world_mirrors() const
+{
+    if (!inputTransform || !phi) return false;
+    // The map's linear part, column by column: images of the working space's unit vectors.
+    const openvdb::Vec3d o = to_input_world(openvdb::Vec3d(0.0));
+    const openvdb::Vec3d ex = to_input_world(openvdb::Vec3d(1, 0, 0)) - o;
+    const openvdb::Vec3d ey = to_input_world(openvdb::Vec3d(0, 1, 0)) - o;
+    const openvdb::Vec3d ez = to_input_world(openvdb::Vec3d(0, 0, 1)) - o;
+    return ex.dot(ey.cross(ez)) < 0.0;
+}
 
 bool phi_is_density(const openvdb::FloatGrid& phi) { return phi.getGridClass() != openvdb::GRID_LEVEL_SET; }
 

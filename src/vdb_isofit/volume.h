@@ -14,12 +14,20 @@
 ///   background); either way with a line in Volume::warnings.
 /// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0 (or the "iso_value" metadata).
 /// - DoubleGrid input is converted to float (phi is a FloatGrid).
-/// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm) are resampled to isotropic voxels at the smallest
-///   spacing with OpenVDB's trilinear (BoxSampler) grid resampling (tools::resampleToMatch for fog
-///   volumes; tools::doResampleToMatch, which is what resampleToMatch uses for non-level-sets, followed by
-///   a signed flood fill for level sets, so that the level set's values are resampled rather than rebuilt
-///   through a mesh). The resampled grid keeps the world position of index (0,0,0) and is axis-aligned.
-///   Reason: OpenVDB's FastSweeping, and the pyramid's 2x2x2 blocks, assume cubic voxels.
+/// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm), and any other linear transform that is not a
+///   uniform scale (shear): by default (Anisotropy::IndexSpace) phi keeps the input's own samples and gets a
+///   cubic working transform, voxel h = the smallest spacing, axis-aligned, index (0,0,0) at the input's
+///   world position of index (0,0,0). Every stage works there, where voxels are cubic (the pyramid's
+///   2x2x2 blocks, FastSweeping and the fit assume it), and Volume::to_input_world() maps results back
+///   through the input's transform (extract() does it for the output meshes, write_pyramid() for the
+///   grids). The map is affine, so the surface found is exactly the input's trilinear iso-surface and
+///   marching cubes on the input's own cells gives the same topology as OpenVDB's mesher on the input;
+///   distances and angles are measured in the working space, within the spacing ratio of the world's.
+///   Anisotropy::Resample instead resamples the values to cubic voxels at the smallest spacing with
+///   OpenVDB's trilinear (BoxSampler) grid resampling (tools::resampleToMatch for fog volumes;
+///   tools::doResampleToMatch followed by a signed flood fill for level sets, so that the level set's values
+///   are resampled rather than rebuilt through a mesh): finer, but new samples change the topology of thin
+///   parts (the CGAL CT skull: 1 component / genus 4 against OpenVDB MC's 2 / 2 on the input).
 /// - Non-linear (frustum) transforms are rejected with an InputError.
 ///
 /// Reading disables io::File's delayed loading: the whole grid is read inside read_volume(), so that the
@@ -44,12 +52,20 @@ enum class VolumeKind
     LevelSet  ///< signed distance: material below the iso-value
 };
 
+/// What read_volume() does with voxels that are not cubic.
+enum class Anisotropy
+{
+    IndexSpace,  ///< keep the samples, work in a cubic index space, map results to the input's world (default)
+    Resample,    ///< resample trilinearly to cubic voxels of the smallest spacing
+    Refuse       ///< InputError
+};
+
 struct VolumeOptions
 {
     std::string gridName;             ///< grid to read; empty = the first float or double grid in the file
     std::optional<double> iso;        ///< iso-value, input units; empty = "iso_value" metadata, else 0 (level set) / midpoint (fog)
     VolumeKind kind = VolumeKind::Auto; ///< override the convention the grid class implies
-    bool resampleAnisotropic = true;  ///< resample non-cubic voxels to cubic (false: InputError instead)
+    Anisotropy anisotropy = Anisotropy::IndexSpace; ///< what to do with non-cubic voxels (see above)
     double anisotropyTolerance = 1e-6; ///< relative spread of the voxel spacings still taken as cubic (>= 0)
 };
 
@@ -65,14 +81,27 @@ struct Volume
     double iso = 0.0;                 ///< iso-value, input units
     bool isoDefaulted = false;        ///< true when iso was not given and the default was used
     double sign = -1.0;               ///< s: +1 level set, -1 fog
-    double voxelSize = 1.0;           ///< h, world units (cubic, after resampling)
+    double voxelSize = 1.0;           ///< h, world units (cubic: of phi's working transform, or after resampling)
     openvdb::Vec3d inputVoxelSize{1.0}; ///< the input's voxel spacing, world units
     bool resampled = false;           ///< true when anisotropic voxels were resampled
+    /// The input's transform when phi works in a cubic index space (Anisotropy::IndexSpace on non-cubic
+    /// voxels); null when phi's transform is the input's own.
+    openvdb::math::Transform::ConstPtr inputTransform;
     size_t activeVoxels = 0;          ///< active voxels of phi^0
     float phiMin = 0.0f, phiMax = 0.0f; ///< range of phi^0 over active values and background
     double secondsRead = 0.0;         ///< opening and reading the file (0 for make_volume)
     double secondsPrepare = 0.0;      ///< conversion, normalization, resampling, checks
     std::vector<std::string> warnings; ///< one line each (defaulted iso, resampling, conversions)
+
+    /// A point of phi's world (where every stage works) in the input's world; the identity unless
+    /// inputTransform is set.
+    openvdb::Vec3d to_input_world(const openvdb::Vec3d& p) const
+    {
+        return inputTransform ? inputTransform->indexToWorld(phi->transform().worldToIndex(p)) : p;
+    }
+    /// true when to_input_world() mirrors (negative determinant): triangles must then be reversed to stay
+    /// wound outward.
+    bool input_world_mirrors() const;
 
     /// phi -> input units: f = iso + s * phi (s = +-1).
     double to_input_units(double phiValue) const { return iso + sign * phiValue; }
