@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <array>
+#include <cstring>
 #include <functional>
 #include <numeric>
 #include <random>
@@ -349,6 +350,23 @@ TEST_CASE("marching_cubes: the topology OpenVDB's mesher gives on the input grid
     CHECK(got.euler == ref.euler);
     CHECK(got.components == ref.components);
     CHECK(got.signedVolume > 0.0);  // outward: the material is above the iso-value, inside the noise box
+
+    // In place: the same polygons, and phi comes back bit for bit.
+    {
+        auto work = fog.phi->deepCopy();
+        const IsoPolygons ip = marching_cubes_in_place(*work);
+        CHECK(ip.points == mc.points);
+        CHECK(ip.quads == mc.quads);
+        CHECK(ip.triangles == mc.triangles);
+        CHECK(work->getGridClass() == fog.phi->getGridClass());
+        CHECK(work->background() == fog.phi->background());
+        size_t differ = 0;
+        for (auto it = fog.phi->cbeginValueAll(); it; ++it) {
+            const float a = *it, b = work->tree().getValue(it.getCoord());
+            differ += std::memcmp(&a, &b, sizeof(float)) != 0;
+        }
+        CHECK(differ == 0);
+    }
 
     // Meshing phi as it is resolves the ambiguous cells the other way: the test above can tell them apart.
     auto tagged = fog.phi->deepCopy();

@@ -138,12 +138,12 @@ openvdb::FloatGrid::Ptr max_dilate(const openvdb::FloatGrid& fine)
     return coarse;
 }
 
-SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const PyramidOptions& options)
+SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const PyramidOptions& options)
 {
     (void)h0;
     // As OpenVDB's mesher sees the input (ambiguous cells resolved on the density's side for fog inputs):
     // the guard compares against the topology a user's marching cubes gives.
-    IsoPolygons mc = marching_cubes(phi, 0.0);
+    IsoPolygons mc = marching_cubes_in_place(phi, 0.0);
     const std::vector<openvdb::Vec3s>& points = mc.points;
     const std::vector<openvdb::Vec3I>& tris = mc.triangles;
     const std::vector<openvdb::Vec4I>& quads = mc.quads;

@@ -94,7 +94,9 @@ openvdb::math::Transform::Ptr level_transform(const openvdb::math::Transform& le
 
 /// MC surface topology of {phi = 0} (volumeToMesh, adaptivity 0), specks as in PyramidOptions.
 /// h0 (level 0's voxel size) is unused: the absolute threshold is in voxels of phi's own level.
-SurfaceTopology surface_topology(const openvdb::FloatGrid& phi, double h0, const PyramidOptions& options = {});
+/// phi is meshed with marching_cubes_in_place() (volume.h): a density's values are negated and restored in
+/// place, so phi must not be read concurrently.
+SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const PyramidOptions& options = {});
 
 /// Build the pyramid of a normalized phi^0 (volume.h). Throws OptionError for options out of range.
 Pyramid build_pyramid(openvdb::FloatGrid::Ptr phi0, const PyramidOptions& options = {});

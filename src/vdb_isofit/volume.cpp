@@ -347,9 +347,12 @@ struct ExactScan
     double maxAbs = 0.0;
 };
 
-/// Any active sample equal to iso, and the largest |value - iso|, over leaves and tiles in parallel.
+/// Any sample (leaf voxels, active or not, and active tiles) equal to iso, and the largest |value - iso|:
+/// straight over the leaf buffers, in parallel over leaves (a per-voxel iterator cost ~10% of the 256^3
+/// vessel's volume stages).
 ExactScan scan_exact(const openvdb::FloatGrid& phi, double iso)
 {
+    using LeafT = openvdb::FloatTree::LeafNodeType;
     openvdb::tree::LeafManager<const openvdb::FloatTree> leaves(phi.tree());
     ExactScan tiles;
     auto it = phi.cbeginValueOn();
@@ -359,15 +362,23 @@ ExactScan scan_exact(const openvdb::FloatGrid& phi, double iso)
         tiles.exact |= (v == 0.0);
         tiles.maxAbs = std::max(tiles.maxAbs, std::abs(v));
     }
+    const float isoF = float(iso);
+    const bool isoExact = double(isoF) == iso;  // otherwise no float sample can equal it
     return tbb::parallel_reduce(
         leaves.leafRange(), tiles,
         [&](const auto& range, ExactScan acc) {
-            for (auto leaf = range.begin(); leaf; ++leaf)
-                for (auto v = leaf->cbeginValueOn(); v; ++v) {
-                    const double d = double(*v) - iso;
-                    acc.exact |= (d == 0.0);
-                    acc.maxAbs = std::max(acc.maxAbs, std::abs(d));
+            for (auto leaf = range.begin(); leaf; ++leaf) {
+                const float* data = leaf->buffer().data();
+                float lo = data[0], hi = data[0];
+                bool hit = false;
+                for (openvdb::Index i = 0; i < LeafT::SIZE; ++i) {
+                    lo = std::min(lo, data[i]);
+                    hi = std::max(hi, data[i]);
+                    hit |= (data[i] == isoF);
                 }
+                acc.exact |= hit && isoExact;
+                acc.maxAbs = std::max({acc.maxAbs, std::abs(double(lo) - iso), std::abs(double(hi) - iso)});
+            }
             return acc;
         },
         [](ExactScan a, const ExactScan& b) {
@@ -377,9 +388,25 @@ ExactScan scan_exact(const openvdb::FloatGrid& phi, double iso)
         });
 }
 
+/// marching_cubes() and marching_cubes_in_place(): `self`, when given, is phi itself, negated in place
+/// (and restored) instead of copied.
+IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, openvdb::FloatGrid* self);
+
 } // namespace
 
 IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi)
+{
+    return marching_cubes_impl(phi, isoPhi, nullptr);
+}
+
+IsoPolygons marching_cubes_in_place(openvdb::FloatGrid& phi, double isoPhi)
+{
+    return marching_cubes_impl(phi, isoPhi, &phi);
+}
+
+namespace {
+
+IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, openvdb::FloatGrid* self)
 {
     IsoPolygons out;
     double iso = isoPhi;
@@ -400,11 +427,31 @@ IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi)
     if (phi_is_density(phi)) {
         // The density's side: g = -phi meshed at -iso, g < -iso being phi's outside, so the polygons come
         // wound outward for phi already; samples equal to isoPhi are on g's inside-the-material side.
-        openvdb::FloatGrid::Ptr g = phi.deepCopy();
-        normalize(*g, -1.0, 0.0);  // exact negation of every value and the background
-        g->setGridClass(openvdb::GRID_LEVEL_SET);
-        openvdb::tools::volumeToMesh(*g, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
-                                     /*relaxDisorientedTriangles=*/false);
+        if (self) {
+            // Negation is exact and its own inverse (signed zeros included): phi comes back bit for bit,
+            // also when meshing throws.
+            struct Restore
+            {
+                openvdb::FloatGrid& g;
+                openvdb::GridClass cls;
+                ~Restore()
+                {
+                    normalize(g, -1.0, 0.0);
+                    g.setGridClass(cls);
+                }
+            };
+            normalize(*self, -1.0, 0.0);
+            Restore restore{*self, self->getGridClass()};
+            self->setGridClass(openvdb::GRID_LEVEL_SET);
+            openvdb::tools::volumeToMesh(*self, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
+                                         /*relaxDisorientedTriangles=*/false);
+        } else {
+            openvdb::FloatGrid::Ptr g = phi.deepCopy();
+            normalize(*g, -1.0, 0.0);  // exact negation of every value and the background
+            g->setGridClass(openvdb::GRID_LEVEL_SET);
+            openvdb::tools::volumeToMesh(*g, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
+                                         /*relaxDisorientedTriangles=*/false);
+        }
     } else {
         openvdb::FloatGrid::ConstPtr tagged = phi.copy();  // shallow: shares the tree
         openvdb::ConstPtrCast<openvdb::FloatGrid>(tagged)->setGridClass(openvdb::GRID_LEVEL_SET);
@@ -416,5 +463,7 @@ IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi)
     }
     return out;
 }
+
+} // namespace
 
 } // namespace vdb_isofit

@@ -133,6 +133,11 @@ bool phi_is_density(const openvdb::FloatGrid& phi);
 /// the iso-value of a density. Cost: the volumeToMesh plus one or two parallel passes over the voxels.
 IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi = 0.0);
 
+/// The same without the copy: a density's phi is negated in place for the meshing and restored exactly
+/// (bit for bit, also on exceptions) before returning. For large levels (the guard meshes level 0); phi
+/// must not be read concurrently meanwhile.
+IsoPolygons marching_cubes_in_place(openvdb::FloatGrid& phi, double isoPhi = 0.0);
+
 /// Names and value types of the grids in a .vdb file ("name [float]", ...). Reads metadata only.
 /// Throws InputError when the file is missing, unreadable or not a .vdb.
 std::vector<std::string> list_grids(const std::string& path);
