@@ -318,19 +318,27 @@ PolyTopology poly_topology(const std::vector<openvdb::Vec3s>& P, const std::vect
     return t;
 }
 
+/// White-noise density on the box [lo, hi)^3: uniform reals in [0, top), or integers 0..top when `integer`.
+openvdb::FloatGrid::Ptr noise_grid(unsigned seed, int lo, int hi, float top, bool integer)
+{
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> u(0.0f, top);
+    std::uniform_int_distribution<int> n(0, int(top));
+    auto f = openvdb::FloatGrid::create(0.0f);
+    auto acc = f->getAccessor();
+    for (int i = lo; i < hi; ++i)
+        for (int j = lo; j < hi; ++j)
+            for (int k = lo; k < hi; ++k) acc.setValue({i, j, k}, integer ? float(n(rng)) : u(rng));
+    return f;
+}
+
 } // namespace
 
 TEST_CASE("marching_cubes: the topology OpenVDB's mesher gives on the input grid, wound outward", "[volume]")
 {
     // Random density (white noise) has many ambiguous cells, where meshing phi instead of the density
     // connects the other side; marching_cubes must reproduce volumeToMesh on the input exactly.
-    std::mt19937 rng(7);
-    std::uniform_real_distribution<float> u(0.0f, 1000.0f);
-    auto f = openvdb::FloatGrid::create(0.0f);
-    auto acc = f->getAccessor();
-    for (int i = 2; i < 22; ++i)
-        for (int j = 2; j < 22; ++j)
-            for (int k = 2; k < 22; ++k) acc.setValue({i, j, k}, u(rng));
+    auto f = noise_grid(7, 2, 22, 1000.0f, false);
     VolumeOptions vo;
     vo.iso = 500.0;
     const Volume fog = make_volume(f, vo);
@@ -400,13 +408,7 @@ TEST_CASE("marching_cubes: the topology OpenVDB's mesher gives on the input grid
 TEST_CASE("marching_cubes: samples exactly at the iso-value count as inside, points stay distinct", "[volume]")
 {
     // Integer density with an integer iso: many samples equal it.
-    std::mt19937 rng(11);
-    std::uniform_int_distribution<int> u(0, 4);
-    auto f = openvdb::FloatGrid::create(0.0f);
-    auto acc = f->getAccessor();
-    for (int i = 1; i < 15; ++i)
-        for (int j = 1; j < 15; ++j)
-            for (int k = 1; k < 15; ++k) acc.setValue({i, j, k}, float(u(rng)));
+    auto f = noise_grid(11, 1, 15, 4.0f, true);
     VolumeOptions vo;
     vo.iso = 2.0;
     const Volume fog = make_volume(f, vo);
