@@ -2,10 +2,12 @@
 # Run everything with:  python3 bench/run_bench.py --build build
 add_executable(mc_reference mc_reference.cpp)
 target_link_libraries(mc_reference PRIVATE vdb_isofit)
+target_include_directories(mc_reference PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_options(mc_reference PRIVATE -Wall -Wextra -Wpedantic)
 
 add_executable(mesh_compare mesh_compare.cpp)
 target_link_libraries(mesh_compare PRIVATE vdb_isofit)
+target_include_directories(mesh_compare PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_options(mesh_compare PRIVATE -Wall -Wextra -Wpedantic)
 
 # bench-smoke: the driver on the smallest case, checking that every metric was produced (never speed).

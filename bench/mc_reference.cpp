@@ -10,6 +10,8 @@
 // Iso-value: --iso, else the grid's float metadata "iso_value", else 0 for a level set; a fog grid without
 // either is an error. The grid is read without delayed loading, so "load" seconds include the voxels.
 // Exit status 0; 2 usage; 1 other errors (one line on stderr).
+#include "cli_args.h"
+
 #include "vdb_isofit/mesh.h"
 #include "vdb_isofit/mesh_io.h"
 
@@ -34,10 +36,7 @@ const char* kUsage =
     "  --iso V         default: the grid's 'iso_value' metadata, or 0 for a level set\n"
     "  --stats FILE    JSON with seconds (load, mesh, write), vertices, triangles, iso, adaptivity\n";
 
-struct UsageError : std::runtime_error
-{
-    using std::runtime_error::runtime_error;
-};
+using vdb_isofit::cli::UsageError;
 
 double seconds_since(std::chrono::steady_clock::time_point t0)
 {
@@ -52,33 +51,19 @@ int main(int argc, char* argv[])
     double iso = 0.0, adaptivity = 0.0;
     bool haveIso = false, quiet = false;
     try {
-        for (int i = 1; i < argc; ++i) {
-            const std::string arg = argv[i];
-            auto next = [&]() -> std::string {
-                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-                return argv[++i];
-            };
-            auto number = [&](const std::string& v) {
-                char* end = nullptr;
-                const double x = std::strtod(v.c_str(), &end);
-                if (end == v.c_str() || *end != '\0' || !std::isfinite(x))
-                    throw UsageError(arg + " needs a number, not '" + v + "'");
-                return x;
-            };
-            if (arg == "-h" || arg == "--help") {
+        vdb_isofit::cli::Args a(argc, argv);
+        while (a.next()) {
+            if (a.is("-h", "--help")) {
                 std::cout << kUsage;
                 return 0;
-            } else if (arg == "--grid") gridName = next();
-            else if (arg == "--iso") { iso = number(next()); haveIso = true; }
-            else if (arg == "--adaptivity") {
-                adaptivity = number(next());
+            } else if (a.is("--grid")) gridName = a.value();
+            else if (a.is("--iso")) { iso = a.number(); haveIso = true; }
+            else if (a.is("--adaptivity")) {
+                adaptivity = a.number();
                 if (adaptivity < 0 || adaptivity > 1) throw UsageError("--adaptivity needs a value in [0, 1]");
-            } else if (arg == "--stats") statsPath = next();
-            else if (arg == "--quiet" || arg == "-q") quiet = true;
-            else if (!arg.empty() && arg[0] == '-') throw UsageError("unknown option " + arg);
-            else if (input.empty()) input = arg;
-            else if (output.empty()) output = arg;
-            else throw UsageError("too many arguments ('" + arg + "')");
+            } else if (a.is("--stats")) statsPath = a.value();
+            else if (a.is("--quiet", "-q")) quiet = true;
+            else a.positional({&input, &output});
         }
         if (input.empty() || output.empty()) throw UsageError("need INPUT.vdb and OUTPUT mesh");
     } catch (const UsageError& e) {

@@ -18,6 +18,8 @@
 // genus (mesh_topology()), components above 0.1% of the surface area and their total genus, area, volume.
 // H defaults to the reference's mean edge length when not given (give the volume's voxel size).
 // Exit status 0; 2 usage; 1 other errors.
+#include "cli_args.h"
+
 #include "vdb_isofit/mesh.h"
 #include "vdb_isofit/mesh_io.h"
 
@@ -496,10 +498,7 @@ int self_test()
     return failures;
 }
 
-struct UsageError : std::runtime_error
-{
-    using std::runtime_error::runtime_error;
-};
+using vdb_isofit::cli::UsageError;
 
 const char* kUsage = "usage: mesh_compare MESH REFERENCE [--voxel H] [--json OUT.json] [--max-subdivision K]\n"
                      "       mesh_compare --self-test\n";
@@ -512,28 +511,19 @@ int main(int argc, char* argv[])
     double h = 0.0;
     int maxK = 8;
     try {
-        for (int i = 1; i < argc; ++i) {
-            const std::string arg = argv[i];
-            auto next = [&]() -> std::string {
-                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-                return argv[++i];
-            };
-            if (arg == "-h" || arg == "--help") {
+        vdb_isofit::cli::Args a(argc, argv);
+        while (a.next()) {
+            if (a.is("-h", "--help")) {
                 std::cout << kUsage;
                 return 0;
-            } else if (arg == "--self-test") {
+            } else if (a.is("--self-test")) {
                 return self_test() == 0 ? 0 : 1;
-            } else if (arg == "--voxel") {
-                h = std::atof(next().c_str());
+            } else if (a.is("--voxel")) {
+                h = a.number();
                 if (!(h > 0)) throw UsageError("--voxel needs a positive number");
-            } else if (arg == "--json") jsonPath = next();
-            else if (arg == "--max-subdivision") {
-                maxK = std::atoi(next().c_str());
-                if (maxK < 1 || maxK > 64) throw UsageError("--max-subdivision needs 1..64");
-            } else if (!arg.empty() && arg[0] == '-') throw UsageError("unknown option " + arg);
-            else if (meshPath.empty()) meshPath = arg;
-            else if (refPath.empty()) refPath = arg;
-            else throw UsageError("too many arguments");
+            } else if (a.is("--json")) jsonPath = a.value();
+            else if (a.is("--max-subdivision")) maxK = a.integer(1, 64);
+            else a.positional({&meshPath, &refPath});
         }
         if (meshPath.empty() || refPath.empty()) throw UsageError("need MESH and REFERENCE");
     } catch (const UsageError& e) {

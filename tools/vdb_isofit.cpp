@@ -2,6 +2,7 @@
 // hierarchical fitting, see README). A thin CLI: one options struct, argument parsing, progress on stderr,
 // and one try/catch that turns an exception into one stderr line and an exit status
 // (0 ok, 2 usage error, 1 any other error). No algorithm lives here.
+#include "cli_args.h"
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
@@ -61,10 +62,7 @@ const char* kUsage =
     "\n"
     "exit status: 0 success, 2 usage error, 1 any other error (one line on stderr; no output file).\n";
 
-struct UsageError : std::runtime_error
-{
-    using std::runtime_error::runtime_error;
-};
+using vdb_isofit::cli::UsageError;
 
 /// Every option of the CLI (issue 3), parsed once.
 struct CliOptions
@@ -87,24 +85,6 @@ struct CliOptions
     bool version = false;
 };
 
-double parse_number(const std::string& opt, const std::string& v)
-{
-    char* end = nullptr;
-    const double x = std::strtod(v.c_str(), &end);
-    if (v.empty() || end == v.c_str() || *end != '\0' || !std::isfinite(x))
-        throw UsageError(opt + " needs a number, not '" + v + "'");
-    return x;
-}
-
-int parse_int(const std::string& opt, const std::string& v, int lo, int hi)
-{
-    const double x = parse_number(opt, v);
-    if (x != std::floor(x) || x < lo || x > hi)
-        throw UsageError(opt + " needs an integer in " + std::to_string(lo) + ".." + std::to_string(hi) + ", not '" +
-                         v + "'");
-    return int(x);
-}
-
 bool has_mesh_extension(const std::string& path)
 {
     const auto dot = path.rfind('.');
@@ -117,30 +97,24 @@ bool has_mesh_extension(const std::string& path)
 CliOptions parse_args(int argc, char* argv[])
 {
     CliOptions o;
-    for (int i = 1; i < argc; ++i) {
-        const std::string arg = argv[i];
-        auto value = [&]() -> std::string {
-            if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-            return argv[++i];
-        };
-        if (arg == "--help" || arg == "-h") o.help = true;
-        else if (arg == "--version") o.version = true;
-        else if (arg == "-o" || arg == "--output") o.output = value();
-        else if (arg == "--grid") o.grid = value();
-        else if (arg == "--iso") o.iso = parse_number(arg, value());
-        else if (arg == "--levels") o.levels = parse_int(arg, value(), 0, 16);
-        else if (arg == "--epsilon") o.epsilon = parse_number(arg, value());
-        else if (arg == "--epsilon-voxels") o.epsilonVoxels = parse_number(arg, value());
-        else if (arg == "--alpha") o.alpha = parse_number(arg, value());
-        else if (arg == "--threads") o.threads = parse_int(arg, value(), 1, 1024);
-        else if (arg == "--stats") o.stats = value();
-        else if (arg == "--write-pyramid") o.writePyramid = value();
-        else if (arg == "--base-mesh") o.baseMesh = value();
-        else if (arg == "--resample-anisotropic") o.resampleAnisotropic = true;
-        else if (arg == "--quiet" || arg == "-q") o.quiet = true;
-        else if (arg.size() > 1 && arg[0] == '-') throw UsageError("unknown option " + arg);
-        else if (o.input.empty()) o.input = arg;
-        else throw UsageError("more than one input given ('" + o.input + "' and '" + arg + "')");
+    vdb_isofit::cli::Args a(argc, argv);
+    while (a.next()) {
+        if (a.is("--help", "-h")) o.help = true;
+        else if (a.is("--version")) o.version = true;
+        else if (a.is("-o", "--output")) o.output = a.value();
+        else if (a.is("--grid")) o.grid = a.value();
+        else if (a.is("--iso")) o.iso = a.number();
+        else if (a.is("--levels")) o.levels = a.integer(0, 16);
+        else if (a.is("--epsilon")) o.epsilon = a.number();
+        else if (a.is("--epsilon-voxels")) o.epsilonVoxels = a.number();
+        else if (a.is("--alpha")) o.alpha = a.number();
+        else if (a.is("--threads")) o.threads = a.integer(1, 1024);
+        else if (a.is("--stats")) o.stats = a.value();
+        else if (a.is("--write-pyramid")) o.writePyramid = a.value();
+        else if (a.is("--base-mesh")) o.baseMesh = a.value();
+        else if (a.is("--resample-anisotropic")) o.resampleAnisotropic = true;
+        else if (a.is("--quiet", "-q")) o.quiet = true;
+        else a.positional({&o.input});
     }
     if (o.help || o.version) return o;
     if (o.input.empty()) throw UsageError("no input given: pass INPUT.vdb");

@@ -7,6 +7,8 @@
 // voxel size (anisotropic voxels kept as they are; vdb_isofit fits them in index space) and its origin, and metadata
 // naming the source. With --iso the iso-value is stored as float metadata "iso_value".
 // Exit status: 0 done, 2 usage error, 1 any other error (one line on stderr, no output file).
+#include "cli_args.h"
+
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/scan_io.h"
 
@@ -32,10 +34,7 @@ const char* kUsage =
     "  vdb_isofit_convert ch2bet.nii.gz brain.vdb --iso 16\n"
     "  vdb_isofit_convert skull_2.9.inr skull.vdb --iso 2.9 && vdb_isofit skull.vdb -o skull.ply\n";
 
-struct UsageError : std::runtime_error
-{
-    using std::runtime_error::runtime_error;
-};
+using vdb_isofit::cli::UsageError;
 
 } // namespace
 
@@ -46,36 +45,23 @@ int main(int argc, char* argv[])
     bool quiet = false, haveIso = false;
     double iso = 0.0;
     try {
-        for (int i = 1; i < argc; ++i) {
-            const std::string arg = argv[i];
-            auto next = [&]() -> std::string {
-                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-                return argv[++i];
-            };
-            if (arg == "-h" || arg == "--help") {
+        vdb_isofit::cli::Args a(argc, argv);
+        while (a.next()) {
+            if (a.is("-h", "--help")) {
                 std::cout << kUsage;
                 return 0;
-            } else if (arg == "--name") {
-                readOptions.gridName = next();
+            } else if (a.is("--name")) {
+                readOptions.gridName = a.value();
                 if (readOptions.gridName.empty()) throw UsageError("--name needs a non-empty name");
-            } else if (arg == "--iso") {
-                const std::string v = next();
-                char* end = nullptr;
-                iso = std::strtod(v.c_str(), &end);
-                if (end == v.c_str() || *end != '\0') throw UsageError("--iso needs a number, not '" + v + "'");
+            } else if (a.is("--iso")) {
+                iso = a.number();
                 haveIso = true;
-            } else if (arg == "--allow-oblique") {
+            } else if (a.is("--allow-oblique")) {
                 readOptions.allowOblique = true;
-            } else if (arg == "--quiet" || arg == "-q") {
+            } else if (a.is("--quiet", "-q")) {
                 quiet = true;
-            } else if (!arg.empty() && arg[0] == '-') {
-                throw UsageError("unknown option " + arg);
-            } else if (input.empty()) {
-                input = arg;
-            } else if (output.empty()) {
-                output = arg;
             } else {
-                throw UsageError("too many arguments ('" + arg + "')");
+                a.positional({&input, &output});
             }
         }
         if (input.empty() || output.empty()) throw UsageError("need INPUT and OUTPUT.vdb");

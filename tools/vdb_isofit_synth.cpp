@@ -13,6 +13,8 @@
 // voxel depends only on its coordinates and the seed, so the file is the same for any thread count.
 // Metadata: float "iso_value" = 500, string "synth_case", and the parameters. Written to a temporary file
 // in the output's directory, then renamed. Exit status 0, 2 on usage errors, 1 on other errors.
+#include "cli_args.h"
+
 #include <openvdb/openvdb.h>
 #include <openvdb/tree/LeafManager.h>
 
@@ -152,18 +154,7 @@ private:
     int mNr = 0, mNz = 0;
 };
 
-struct UsageError : std::runtime_error
-{
-    using std::runtime_error::runtime_error;
-};
-
-double parse_number(const std::string& opt, const std::string& v)
-{
-    char* end = nullptr;
-    const double x = std::strtod(v.c_str(), &end);
-    if (end == v.c_str() || *end != '\0' || !std::isfinite(x)) throw UsageError(opt + " needs a number, not '" + v + "'");
-    return x;
-}
+using vdb_isofit::cli::UsageError;
 
 } // namespace
 
@@ -175,37 +166,25 @@ int main(int argc, char* argv[])
     uint64_t seed = 1;
     bool quiet = false;
     try {
-        for (int i = 1; i < argc; ++i) {
-            const std::string arg = argv[i];
-            auto next = [&]() -> std::string {
-                if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-                return argv[++i];
-            };
-            if (arg == "-h" || arg == "--help") {
+        vdb_isofit::cli::Args a(argc, argv);
+        while (a.next()) {
+            if (a.is("-h", "--help")) {
                 std::cout << kUsage;
                 return 0;
-            } else if (arg == "--size") {
-                const double v = parse_number(arg, next());
-                if (v < 16 || v > 2048 || v != std::floor(v)) throw UsageError("--size needs an integer in 16..2048");
-                size = int(v);
-            } else if (arg == "--noise") {
-                noise = parse_number(arg, next());
+            } else if (a.is("--size")) {
+                size = a.integer(16, 2048);
+            } else if (a.is("--noise")) {
+                noise = a.number();
                 if (noise < 0) throw UsageError("--noise needs a value >= 0");
-            } else if (arg == "--blur") {
-                blur = parse_number(arg, next());
+            } else if (a.is("--blur")) {
+                blur = a.number();
                 if (!(blur > 0)) throw UsageError("--blur needs a value > 0");
-            } else if (arg == "--seed") {
-                seed = uint64_t(parse_number(arg, next()));
-            } else if (arg == "--quiet" || arg == "-q") {
+            } else if (a.is("--seed")) {
+                seed = uint64_t(a.integer(0, 2147483647));
+            } else if (a.is("--quiet", "-q")) {
                 quiet = true;
-            } else if (!arg.empty() && arg[0] == '-') {
-                throw UsageError("unknown option " + arg);
-            } else if (kase.empty()) {
-                kase = arg;
-            } else if (output.empty()) {
-                output = arg;
             } else {
-                throw UsageError("too many arguments ('" + arg + "')");
+                a.positional({&kase, &output});
             }
         }
         if (kase.empty() || output.empty()) throw UsageError("need CASE and OUTPUT.vdb");
