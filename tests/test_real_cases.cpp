@@ -4,6 +4,8 @@
 /// the marching-cubes count (brain: 2.0M triangles vs MC's 355k). The triangle budget of fit.h
 /// (ExtractOptions::maxTrianglesOfMC) bounds it.
 
+#include "helpers.h"
+
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
 #include "vdb_isofit/volume.h"
@@ -12,6 +14,8 @@
 
 #include <cmath>
 #include <cstdint>
+
+#include <tbb/global_control.h>
 
 using namespace vdb_isofit;
 
@@ -88,5 +92,59 @@ TEST_CASE("real cases: a noisy surface does not blow the output up beyond the MC
         ExtractOptions bad = o;
         bad.maxTrianglesOfMC = 0.0;
         CHECK_THROWS_AS(extract(vol, bad), OptionError);
+    }
+}
+
+TEST_CASE("real cases: a guard-limited pyramid gets a coarsened base mesh with level-0 topology", "[real_cases][coarsen]")
+{
+    // A torus whose hole (radius 1.25 voxels) max dilation closes at level 1: the topology guard keeps one
+    // level, as on the brain and skull scans.
+    const Volume vol = make_volume(make_level_set_grid(test::torus_shape(14.0, 12.75), 1.0));
+    ExtractOptions o;
+    o.coarsenGuardedBase = true;
+    const bool fitted = GENERATE(false, true);
+    o.guardedFit = fitted;
+    auto run = [&](int threads, bool coarsen) {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+        ExtractOptions oo = o;
+        oo.coarsenGuardedBase = coarsen;
+        return extract(vol, oo);
+    };
+    const FitResult r = run(2, true);
+    CAPTURE(fitted);
+    const FitStats& st = r.stats;
+    INFO("levels " << st.levels << " (" << st.levelReason << "), MC " << st.baseTrianglesRaw << ", base "
+                   << st.baseTriangles << ", output " << st.triangles << ", error mean " << st.error.meanVoxels
+                   << " max " << st.error.maxVoxels);
+    REQUIRE(st.levels == 1);
+    const ValidationReport rep = validate(r.mesh); // closed, manifold, oriented, no folds
+    INFO(rep.message);
+    CHECK(rep.ok());
+    const MeshTopology topo = mesh_topology(r.mesh);
+    CHECK(topo.components == 1);
+    CHECK(topo.genus == 1);
+    CHECK(st.baseTriangles * 3 < st.baseTrianglesRaw);
+    CHECK(double(st.triangles) <= o.guardedTrianglesOfMC * double(st.baseTrianglesRaw));
+    if (fitted) {
+        // the adaptive pass refines until no face sample exceeds epsilon (measured: mean 0.062, max 0.19 voxel)
+        CHECK(st.error.meanVoxels < 0.1);
+        CHECK(st.error.maxVoxels < 1.25 * o.fit.epsilonVoxels);
+    } else {
+        // the coarsening's own bound (first order at its samples; d^0 at all face samples here)
+        CHECK(st.baseTriangles == st.triangles);
+        CHECK(st.error.meanVoxels < 0.5 * o.coarsen.maxErrorVoxels);
+        CHECK(st.error.maxVoxels < 1.5 * o.coarsen.maxErrorVoxels);
+    }
+    SECTION("the same mesh for 1 and 2 threads")
+    {
+        const FitResult one = run(1, true);
+        CHECK(one.mesh.triangles == r.mesh.triangles);
+        CHECK(one.mesh.points == r.mesh.points);
+    }
+    SECTION("off: the base mesh is the level-0 marching-cubes mesh")
+    {
+        const FitResult off = run(2, false);
+        CHECK(off.stats.baseTriangles > 2 * st.baseTriangles);
+        CHECK(mesh_topology(off.mesh).genus == 1);
     }
 }

@@ -6,6 +6,9 @@
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/volume.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -29,17 +32,44 @@ void say(const FitOptions& o, const std::string& line)
     if (o.progress) o.progress(line);
 }
 
+/// Undo the moves that turned a triangle over: every triangle whose normal now points against its normal
+/// in `before` gets its three vertices back to `before`, repeated until none is left (restoring a vertex
+/// can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
+/// deterministic. Returns the vertices restored. Used on noisy scans (FitOptions::undoFlips).
+size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before)
+{
+    size_t restored = 0;
+    for (int it = 0; it < 20; ++it) {
+        size_t now = 0;
+        for (const Tri& t : mesh.triangles) {
+            const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
+            const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
+            if (n.dot(o) > 0.0) continue;
+            for (int k = 0; k < 3; ++k)
+                if (P[t[k]] != before[t[k]]) {
+                    P[t[k]] = before[t[k]];
+                    ++now;
+                }
+        }
+        restored += now;
+        if (now == 0) break;
+    }
+    return restored;
+}
+
 /// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
 /// vertices end on S^l (except the failures, which are counted).
 ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
 {
     const Mesh& mesh = h.mesh();
     const Adjacency adj = Adjacency::build(mesh);
+    std::vector<Vec3> before;
+    if (o.undoFlips) before = h.points();
     ProjectStats first = project(mesh, adj, f, h.points(), o.projection);
+    if (o.undoFlips) undo_flips(mesh, h.points(), before);
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
-    std::vector<Vec3> before;
     std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
         before = h.points();
@@ -53,6 +83,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
             const ProjectStats re = project(mesh, adj, f, h.points(), o.projection, &again);
             last.failed = re.failed;
         }
+        if (o.undoFlips) undo_flips(mesh, h.points(), before);
         ++ls.rounds;
     }
     ls.projectionFailures = last.failed;
@@ -82,6 +113,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
         const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
+        if (o.undoFlips) undo_flips(mesh, h.points(), before);
         ls.projectionFailures = p.failed;
         ++ls.rounds;
     }
@@ -112,6 +144,34 @@ std::string level_line(const LevelStats& ls, int L, const Hierarchy& h, const ch
       << h.mesh().triangleCount() << " triangles, " << ls.projectionFailures << " failed projections, "
       << std::fixed << ls.seconds << " s";
     return s.str();
+}
+
+/// Keep the `keep` marked triangles of largest error (max first-order |phi|/|grad phi| over the face
+/// samples; ties by index), ascending: when the triangle budget cannot take every marked triangle, the
+/// pass refines where the mesh is farthest from S^l instead of not at all. Parallel, deterministic.
+std::vector<int> worst_marked(const Mesh& mesh, const LevelField& f, const std::vector<int>& marked, size_t keep)
+{
+    if (marked.size() <= keep) return marked;
+    std::vector<double> err(marked.size(), 0.0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, marked.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+        const LevelField::Sampler smp(f);
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const Tri& t = mesh.triangles[marked[i]];
+            double e = 0.0;
+            for (const auto& w : face_sample_weights())
+                e = std::max(e, std::abs(first_order_distance(
+                                    smp, w[0] * mesh.points[t[0]] + w[1] * mesh.points[t[1]] + w[2] * mesh.points[t[2]])));
+            err[i] = e;
+        }
+    });
+    std::vector<size_t> order(marked.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return err[a] != err[b] ? err[a] > err[b] : a < b; });
+    std::vector<int> out;
+    out.reserve(keep);
+    for (size_t i = 0; i < keep; ++i) out.push_back(marked[order[i]]);
+    std::sort(out.begin(), out.end());
+    return out;
 }
 
 } // namespace
@@ -204,6 +264,12 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
             RefineStats ms;
             std::vector<int> marked;
             if (!uniform) marked = mark_for_refinement(h.mesh(), f, ro, &ms);
+            if (!uniform && o.refineWorstWithinBudget && T + 6 * marked.size() > o.maxTriangles &&
+                T + 6 * 64 <= o.maxTriangles) {
+                marked = worst_marked(h.mesh(), f, marked, (o.maxTriangles - T) / 6);
+                stats.warnings.push_back("level " + std::to_string(l) + ": adaptive pass limited to the " +
+                                         std::to_string(marked.size()) + " worst triangles (triangle limit)");
+            }
             if (!uniform && T + 6 * marked.size() > o.maxTriangles) {
                 stats.warnings.push_back("level " + std::to_string(l) + ": adaptive pass skipped (triangle limit)");
                 ls.refineBlocked = ms.blockedByMinEdge;
@@ -243,8 +309,14 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         RefineOptions ro = refine_options(0, false);
         // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
         RefineStats ms;
-        const std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms);
-        if (h.mesh().triangleCount() + 6 * marked.size() > o.maxTriangles) {
+        std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms);
+        const size_t T0 = h.mesh().triangleCount();
+        bool limited = false;
+        if (o.refineWorstWithinBudget && T0 + 6 * marked.size() > o.maxTriangles && T0 + 6 * 64 <= o.maxTriangles) {
+            marked = worst_marked(h.mesh(), f0, marked, (o.maxTriangles - T0) / 6);
+            limited = true;
+        }
+        if (T0 + 6 * marked.size() > o.maxTriangles) {
             stats.stopReason = "triangle limit reached";
             ls.trianglesOut = h.mesh().triangleCount();
             ls.verticesOut = h.mesh().vertexCount();
@@ -271,8 +343,12 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.verticesOut = h.mesh().vertexCount();
         ls.seconds = seconds_since(t0);
         stats.adaptiveRoundsDone = k + 1;
-        say(o, level_line(ls, L, h, "adaptive round"));
+        say(o, level_line(ls, L, h, limited ? "adaptive round (worst triangles, triangle limit)" : "adaptive round"));
         stats.perLevel.push_back(ls);
+        if (limited) { // the budget is spent
+            stats.stopReason = "triangle limit reached";
+            break;
+        }
     }
     if (o.adaptiveRounds == 0) stats.stopReason = "no adaptive rounds requested";
     for (const std::string& w : stats.warnings)
@@ -380,7 +456,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     const auto tStart = Clock::now();
     check_options(o.fit);
     if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
-    if (!(o.guardedBaseEdgeVoxels >= 0.0)) throw OptionError("guarded base edge must be >= 0 voxels");
+    if (o.guardedUniformSteps < 0) throw OptionError("guarded uniform steps must be >= 0");
+    if (!(o.guardedTrianglesOfMC > 0.0)) throw OptionError("guarded triangle budget (multiple of MC) must be > 0");
     if (!(o.maxTrianglesOfMC > 0.0)) throw OptionError("triangle budget (multiple of MC) must be > 0");
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
@@ -421,15 +498,46 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     st.decimationReduction =
         st.baseTrianglesRaw ? 1.0 - double(st.baseTrianglesDecimated) / double(st.baseTrianglesRaw) : 0.0;
 
+    // Guard-limited pyramid: the level-L base mesh is about as fine as marching cubes; coarsen it (fit.h).
+    const double toLevelL = std::ldexp(1.0, -L); // voxels of level 0 -> voxels of level L
+    // Only when the guard left level 0 alone: with L >= 1 the base is already coarse and the schedule has
+    // levels to refine through (measured on the CT skull at L >= 1: coarsening only cost accuracy).
+    const bool coarsen = o.coarsenGuardedBase && pyr.stats.automatic && pyr.stats.refusedByGuard > 0 && L == 0 &&
+                         o.coarsen.targetEdgeVoxels * toLevelL > 1.0;
+    if (coarsen) {
+        t0 = Clock::now();
+        CoarsenOptions co = o.coarsen;
+        co.targetEdgeVoxels *= toLevelL;
+        co.maxEdgeVoxels *= toLevelL;
+        co.maxErrorVoxels *= toLevelL;
+        const CoarsenStats cs = coarsen_base_mesh(base, *pyr.levels.back(), co);
+        st.secondsDecimate += seconds_since(t0);
+        st.baseTrianglesDecimated = base.triangleCount();
+        st.decimationReduction = 1.0 - double(st.baseTrianglesDecimated) / double(st.baseTrianglesRaw);
+        std::ostringstream s;
+        s << "coarsened base mesh (topology guard kept " << st.levels << " level(s)): " << cs.trianglesBefore
+          << " -> " << cs.trianglesAfter << " triangles, " << cs.collapses << " collapses, refused " << cs.rejectedLink
+          << " link, " << cs.rejectedTurn << " turn, " << cs.rejectedAngle << " angle, " << cs.rejectedLong << " long, " << cs.rejectedError << " error, " << std::fixed
+          << std::setprecision(3) << cs.seconds << " s";
+        say(o.fit, s.str());
+    }
     if (o.improveBaseMesh) {
         t0 = Clock::now();
         ImproveOptions io = o.improve;
-        // Guard-limited pyramid: coarsen the (voxel-scale) base mesh here instead (fit.h).
-        const double target = o.guardedBaseEdgeVoxels / std::ldexp(1.0, L);
-        if (pyr.stats.automatic && pyr.stats.refusedByGuard > 0 && target > io.targetEdgeVoxels)
-            io.targetEdgeVoxels = target;
-        improve_base_mesh(base, *pyr.levels.back(), io);
+        if (coarsen) {
+            // no remeshing (it would undo the adaptive sizes), and the same error bound as the coarsening
+            io.remesh = false;
+            io.maxErrorVoxels = (o.guardedImproveErrorVoxels > 0 ? o.guardedImproveErrorVoxels : o.coarsen.maxErrorVoxels) * toLevelL;
+        }
+        const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io);
         st.secondsImprove = seconds_since(t0);
+        std::ostringstream s;
+        s << "base mesh improvement: " << is.flips << " flips, " << is.splits << " splits, " << is.collapses
+          << " collapses, " << is.rejectedMoves << " moves undone (" << is.rejectedError << " error), min angle mean "
+          << std::fixed << std::setprecision(1) << is.minAngleMeanBefore << " -> " << is.minAngleMeanAfter
+          << ", valence 6 " << 100.0 * is.valence6Before << "% -> " << 100.0 * is.valence6After << "%, "
+          << std::setprecision(3) << is.seconds << " s";
+        say(fo, s.str());
     }
     require_valid(base, "extract: base mesh", ValidateOptions{1e-12, 180.0, false});
     st.baseTriangles = base.triangleCount();
@@ -448,11 +556,26 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     t0 = Clock::now();
     Hierarchy h(base);
     FitOptions fob = fo;
+    if (coarsen) {
+        fob.minUniformSteps = o.guardedUniformSteps;
+        fob.refineWorstWithinBudget = true;
+        fob.undoFlips = true;
+    }
     {
-        const double budget = o.maxTrianglesOfMC * double(st.baseTrianglesRaw) * std::ldexp(1.0, 2 * L);
+        const double budget = (coarsen ? o.guardedTrianglesOfMC : o.maxTrianglesOfMC) * double(st.baseTrianglesRaw) *
+                              std::ldexp(1.0, 2 * L);
         if (budget < double(fob.maxTriangles)) fob.maxTriangles = std::max<size_t>(1, size_t(budget));
     }
-    fit_hierarchy(h, fields, fob, st);
+    if (coarsen && !o.guardedFit) {
+        // The coarsened mesh is the output (its vertices were pulled onto S^L by the coarsening): on noisy
+        // scans projecting onto S^0 moves it away from marching cubes (fit.h, guardedFit).
+        check_options(fob);
+        st.epsilonWorld = epsilon_world(fob, fields[0].voxelSize);
+        st.epsilonVoxels = st.epsilonWorld / fields[0].voxelSize;
+        st.stopReason = "coarsened base mesh, not fitted (guardedFit off)";
+    } else {
+        fit_hierarchy(h, fields, fob, st);
+    }
     st.secondsFit = seconds_since(t0);
 
     measure_output(h, fields[0], st.epsilonWorld, st);

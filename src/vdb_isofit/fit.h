@@ -57,6 +57,12 @@ struct FitOptions
     int roundsAfterRefine = 2;    ///< (relax, project) rounds after each level-0 adaptive pass, >= 0
     double minEdgeVoxels = 0.5;   ///< never refine to edges shorter than this, voxels of level 0, >= 0
     size_t maxTriangles = 20000000; ///< stop refining before the leaf mesh would exceed this, >= 1
+    /// When the triangle limit cannot take every triangle an adaptive pass marked: true refines the worst
+    /// ones that fit (largest first-order error), false skips the pass (the guarded path sets true)
+    bool refineWorstWithinBudget = false;
+    /// true: after every projection (and relaxation round), moves that turned a triangle's normal over are
+    /// undone (noisy scans, whose trilinear S^0 has sub-voxel bumps; the guarded path sets true)
+    bool undoFlips = false;
     ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
     RelaxOptions relaxation;      ///< see relax.h
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
@@ -142,16 +148,30 @@ struct ExtractOptions
     DecimateOptions decimate;     ///< see decimate.h (alpha and voxelSize are set from the fields above)
     bool improveBaseMesh = true;  ///< flips/remeshing/smoothing of the base mesh (beyond the paper)
     ImproveOptions improve;       ///< see decimate.h
-    /// When the automatic level count was cut short by the topology guard (pyramid.h: max dilation closes
-    /// the handles of real scans: brain MC genus 29 at level 0, 7 at level 1, 0 from level 2; skull 3 at
-    /// level 0, 2 at level 1), the base mesh of the finest allowed level L is about as fine as marching
-    /// cubes. A value > 0 remeshes it with improve_base_mesh() (topology-preserving collapses) to this
-    /// target edge, voxels of level 0 (used when larger than one voxel of level L). Off (0) by default
-    /// because the fit does not yet keep such a coarse mesh faithful: measured with 6 (2 uniform steps
-    /// after it): skull 32.5k -> 17.7k triangles, 2.5 -> 1.2 s, but max error vs MC 0.56 -> 2.1 voxels
-    /// and 0 -> 65 folded edges; brain 281k base -> 7.2k, output 353k, folds 2762, max error 10 voxels
-    /// (the coarse mesh bridges the sulci and projection does not pull it back into them). >= 0.
-    double guardedBaseEdgeVoxels = 0.0;
+    /// When the automatic level count was cut short by the topology guard to level 0 alone (pyramid.h: max
+    /// dilation closes the handles of real scans, e.g. the MRI brain's sulci at level 1), the base mesh is
+    /// the full-resolution marching-cubes mesh and the fit has nothing to refine. true: it is coarsened by
+    /// coarsen_base_mesh() (decimate.h: link condition, so components and genus are kept; error bound
+    /// against phi^0, so it does not bridge sulci), improved without remeshing under an error bound, and
+    /// (guardedFit) fitted, or output as it is. Off by default (opt-in) because it trades shape for
+    /// triangles and accuracy; measured on the MRI brain (--iso 16, against OpenVDB MC's 355k triangles,
+    /// main at 86d2ec3 for "before"): before 283k triangles (80%), mean error 0.0444% of the diagonal,
+    /// max 4.5 voxels (mesh to MC 2.3), folded edges 263, min-angle mean 52.7 deg, 1.1% below 30 deg,
+    /// valence 6 74%; coarsened, guardedFit false: 96.5k (27%), 0.0317%, max 2.8 (mesh to MC 0.63; the
+    /// rest is MC specks), 1 folded edge, 41.3 deg, 11% below 30, valence 6 43%, components/genus
+    /// 103/16 as MC; guardedFit true: 106k (30%), 0.0413%, mesh to MC 2.2, 57 folded edges, 45.4 deg,
+    /// 5% below 30, valence 6 42%. Why the fit does not help there: projecting the full-resolution MC mesh
+    /// onto S^0 alone gives 0.036% and ~200 folded edges (trilinear S^0 of the noisy scan has sub-voxel
+    /// bumps that OpenVDB's averaged dual vertices do not follow).
+    bool coarsenGuardedBase = false;
+    CoarsenOptions coarsen;           ///< lengths in voxels of level 0 (divided by 2^L for level L)
+    /// That path's fit: true runs the level-0 schedule (projection onto S^0, relaxation, adaptive refinement);
+    /// false outputs the coarsened, improved base mesh as it is
+    bool guardedFit = false;
+    double guardedImproveErrorVoxels = 0.0; ///< error guard of that path's improvement, voxels of level 0; 0 = coarsen's
+    int guardedUniformSteps = 0;      ///< guardedFit: uniform red steps after the coarsened base (replaces
+                                      ///< minUniformSteps; one does not fit the budget on the brain), >= 0
+    double guardedTrianglesOfMC = 0.3; ///< guardedFit: triangle budget, multiple of the MC count, > 0
     /// Triangle budget: the fit stops refining before the leaf mesh would exceed this multiple of the
     /// marching-cubes triangle count of level 0 (estimated as the base mesh's raw MC count times 4^L), so
     /// that noise (a noisy MRI surface exceeds any sub-voxel epsilon everywhere) cannot blow the output up
