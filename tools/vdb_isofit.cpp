@@ -49,6 +49,9 @@ const char* kUsage =
     "  --stats FILE.json        write statistics (levels, counts, seconds per stage, error)\n"
     "  --write-pyramid FILE.vdb write every pyramid level and distance field (density_l*, distance_l*)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
+    "  --coarsen-base           when the topology guard keeps level 0 alone (scans whose handles dilation\n"
+    "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
+    "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
     "  --resample-anisotropic   resample non-cubic voxels to cubic (default: fit on the input's own\n"
     "                           samples in index space and map the mesh through the grid's transform)\n"
     "  --quiet                  no progress on stderr\n"
@@ -80,6 +83,7 @@ struct CliOptions
     std::string writePyramid;           ///< --write-pyramid FILE.vdb
     std::string baseMesh;               ///< --base-mesh FILE
     bool resampleAnisotropic = false;   ///< --resample-anisotropic
+    bool coarsenBase = false;           ///< --coarsen-base
     bool quiet = false;
     bool help = false;
     bool version = false;
@@ -113,6 +117,7 @@ CliOptions parse_args(int argc, char* argv[])
         else if (a.is("--write-pyramid")) o.writePyramid = a.value();
         else if (a.is("--base-mesh")) o.baseMesh = a.value();
         else if (a.is("--resample-anisotropic")) o.resampleAnisotropic = true;
+        else if (a.is("--coarsen-base")) o.coarsenBase = true;
         else if (a.is("--quiet", "-q")) o.quiet = true;
         else a.positional({&o.input});
     }
@@ -207,6 +212,7 @@ int run(const CliOptions& o)
         if (o.epsilon) eo.fit.epsilon = *o.epsilon;
         if (o.epsilonVoxels) eo.fit.epsilonVoxels = *o.epsilonVoxels;
         eo.fit.progress = progress;
+        eo.coarsenGuardedBase = o.coarsenBase;
         FitResult res = extract(vol, pyr, fields, eo);
         res.stats.input = o.input;
         res.stats.secondsDistance = ds.secondsTotal;
