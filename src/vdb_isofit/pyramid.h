@@ -32,7 +32,7 @@
 /// Measured on the real scans (significant components / genus per level 0..4): MRI brain 2/29 (1/29 at
 /// 1%), 1/7, 1/0, 1/0, 1/0; CT skull 1/3, 2/2, 2/1, 2/0, 1/0. Max dilation closes the brain's sulcal
 /// handles and merges/splits the skull's thin bone already at level 1, so the guard keeps one level on
-/// both (it tolerates no change on significant components); see ExtractOptions::guardedBaseEdgeVoxels.
+/// both (it tolerates no change on significant components); see ExtractOptions::coarsenGuardedBase (fit.h) for what a one-level run can do instead.
 /// Cost: one pass O(active voxels of f^0) for the pyramid (each level costs 1/8 of the previous); the
 /// automatic rule adds one volumeToMesh per level, level 0's being the largest (O(surface voxels)).
 
