@@ -29,10 +29,11 @@
 /// the same Euler characteristic (summed over them) as level 0's. A component is significant when its area
 /// is at least speckAreaFraction of the whole surface's area (0.1%, the benchmark's rule) and at least
 /// speckMinArea voxels (of that level) squared: specks of noise (common in MRI and CT) are ignored.
-/// Measured on the real scans (significant components / genus per level 0..4): MRI brain 2/29 (1/29 at
-/// 1%), 1/7, 1/0, 1/0, 1/0; CT skull 1/3, 2/2, 2/1, 2/0, 1/0. Max dilation closes the brain's sulcal
-/// handles and merges/splits the skull's thin bone already at level 1, so the guard keeps one level on
-/// both (it tolerates no change on significant components); see ExtractOptions::coarsenGuardedBase (fit.h) for what a one-level run can do instead.
+/// Measured on the real scans (significant components / Euler characteristic, marching cubes on the
+/// input's side, see marching_cubes() in volume.h): MRI brain level 0 3/-26 (genus 16, as OpenVDB MC),
+/// level 1 2/-8: max dilation closes its sulcal handles at once, so the guard keeps one level (see
+/// ExtractOptions::coarsenGuardedBase in fit.h for what such a run can do); CT skull (anisotropic voxels
+/// in index space, volume.h) level 0 2/0 (genus 2), level 1 2/0, level 2 3/4: two levels.
 /// Cost: one pass O(active voxels of f^0) for the pyramid (each level costs 1/8 of the previous); the
 /// automatic rule adds one volumeToMesh per level, level 0's being the largest (O(surface voxels)).
 
