@@ -148,3 +148,24 @@ TEST_CASE("real cases: a guard-limited pyramid gets a coarsened base mesh with l
         CHECK(mesh_topology(off.mesh).genus == 1);
     }
 }
+
+TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy S^0)", "[real_cases]")
+{
+    // Noise makes the trilinear S^0 bumpy below the voxel scale; projecting onto it folds triangles over
+    // (MRI brain: 263 folded edges). FitOptions::undoFlips (default) takes those moves back at level 0.
+    // Noise +-400 on a 1000 step: measured 21 folded edges without, 2 with.
+    const Volume vol = noisy_sphere(20.0, 400.0);
+    ExtractOptions o;
+    o.pyramid.levels = 1;
+    ExtractOptions without = o;
+    without.fit.undoFlips = false;
+    const FitResult with = extract(vol, o), old = extract(vol, without);
+    const ValidationReport a = validate(with.mesh), b = validate(old.mesh);
+    INFO("folded edges: undo " << a.foldedEdges << ", no undo " << b.foldedEdges);
+    CHECK(b.foldedEdges > 0);  // the case does fold without it
+    CHECK(a.foldedEdges * 4 < b.foldedEdges);
+    CHECK(with.stats.error.meanVoxels <= old.stats.error.meanVoxels * 1.05);
+    ValidateOptions topologyOnly;
+    topologyOnly.checkGeometry = false;
+    CHECK(validate(with.mesh, topologyOnly).ok());
+}

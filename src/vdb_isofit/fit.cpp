@@ -35,16 +35,27 @@ void say(const FitOptions& o, const std::string& line)
 /// Undo the moves that turned a triangle over: every triangle whose normal now points against its normal
 /// in `before` gets its three vertices back to `before`, repeated until none is left (restoring a vertex
 /// can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
-/// deterministic. Returns the vertices restored. Used on noisy scans (FitOptions::undoFlips).
+/// deterministic. Returns the vertices restored. Used at level 0 (FitOptions::undoFlips).
 size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before)
 {
+    auto flipped = [&](const Tri& t) {
+        const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
+        const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
+        return n.dot(o) <= 0.0;
+    };
+    // Almost always nothing flipped: find out in parallel (a pure test), and pay the serial pass only
+    // when something did (serially over all triangles it cost 0.27 s of the 256^3 vessel's fit).
+    std::vector<unsigned char> any(mesh.triangles.size(), 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 4096),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                          for (size_t t = r.begin(); t != r.end(); ++t) any[t] = flipped(mesh.triangles[t]);
+                      });
+    if (std::find(any.begin(), any.end(), 1) == any.end()) return 0;
     size_t restored = 0;
     for (int it = 0; it < 20; ++it) {
         size_t now = 0;
         for (const Tri& t : mesh.triangles) {
-            const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
-            const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
-            if (n.dot(o) > 0.0) continue;
+            if (!flipped(t)) continue;
             for (int k = 0; k < 3; ++k)
                 if (P[t[k]] != before[t[k]]) {
                     P[t[k]] = before[t[k]];
@@ -64,9 +75,9 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     const Mesh& mesh = h.mesh();
     const Adjacency adj = Adjacency::build(mesh);
     std::vector<Vec3> before;
-    if (o.undoFlips) before = h.points();
+    if (o.undoFlips && f.level == 0) before = h.points();
     ProjectStats first = project(mesh, adj, f, h.points(), o.projection);
-    if (o.undoFlips) undo_flips(mesh, h.points(), before);
+    if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
@@ -83,7 +94,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
             const ProjectStats re = project(mesh, adj, f, h.points(), o.projection, &again);
             last.failed = re.failed;
         }
-        if (o.undoFlips) undo_flips(mesh, h.points(), before);
+        if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
         ++ls.rounds;
     }
     ls.projectionFailures = last.failed;
@@ -113,7 +124,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
         const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
-        if (o.undoFlips) undo_flips(mesh, h.points(), before);
+        if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
         ls.projectionFailures = p.failed;
         ++ls.rounds;
     }

@@ -60,9 +60,13 @@ struct FitOptions
     /// When the triangle limit cannot take every triangle an adaptive pass marked: true refines the worst
     /// ones that fit (largest first-order error), false skips the pass (the guarded path sets true)
     bool refineWorstWithinBudget = false;
-    /// true: after every projection (and relaxation round), moves that turned a triangle's normal over are
-    /// undone (noisy scans, whose trilinear S^0 has sub-voxel bumps; the guarded path sets true)
-    bool undoFlips = false;
+    /// true: at level 0, after every projection (and relaxation round), moves that turned a triangle's
+    /// normal over are undone. Noisy scans' trilinear S^0 has sub-voxel bumps that projection folds
+    /// triangles over: MRI brain (one level) 263 -> 46 folded edges in the output, mean error 0.0444 ->
+    /// 0.0433% of the diagonal; the synthetic cases are unchanged (none flips at level 0). Not at the
+    /// coarse levels: there the mesh must be free to turn over while it follows a new surface (measured on
+    /// the 256^3 vessel with undo at every level: max error 19 voxels, 247 folded edges).
+    bool undoFlips = true;
     ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
     RelaxOptions relaxation;      ///< see relax.h
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
