@@ -20,15 +20,50 @@ namespace vdb_isofit {
 
 namespace {
 
-/// Trilinear value and index-space gradient of the cell containing index position p.
+using LeafT = openvdb::FloatTree::LeafNodeType;
+
+/// The 2x2x2 stencil at ijk (same values and layout as BoxSampler::getValues). When the stencil lies inside
+/// one leaf (7 in 8 positions per axis) it is read from that leaf's buffer, found once per leaf through
+/// the cache; otherwise (leaf borders, tiles) the accessor does it.
 template<typename AccT>
-inline float trilinear(const AccT& acc, const openvdb::Vec3d& p, openvdb::Vec3d* gradIndex)
+inline void stencil(const AccT& acc, LevelField::Sampler::LeafCache& cache, const openvdb::Coord& ijk,
+                    float (&v)[2][2][2])
+{
+    const int x = ijk.x() & 7, y = ijk.y() & 7, z = ijk.z() & 7;
+    if (x != 7 && y != 7 && z != 7) {
+        const openvdb::Coord origin(ijk.x() & ~7, ijk.y() & ~7, ijk.z() & ~7);
+        if (origin != cache.origin) {
+            const LeafT* leaf = acc.probeConstLeaf(ijk);
+            cache.origin = origin;
+            cache.data = leaf ? leaf->buffer().data() : nullptr;
+        }
+        if (cache.data) {
+            const float* d = cache.data + ((x << 6) | (y << 3) | z);
+            v[0][0][0] = d[0];
+            v[0][0][1] = d[1];
+            v[0][1][0] = d[8];
+            v[0][1][1] = d[9];
+            v[1][0][0] = d[64];
+            v[1][0][1] = d[65];
+            v[1][1][0] = d[72];
+            v[1][1][1] = d[73];
+            return;
+        }
+    }
+    openvdb::tools::BoxSampler::getValues(v, acc, ijk);
+}
+
+/// Trilinear value (bitwise BoxSampler::sample's) and, when gradIndex is given, the index-space gradient of
+/// the cell containing index position p.
+template<typename AccT>
+inline float trilinear(const AccT& acc, LevelField::Sampler::LeafCache& cache, const openvdb::Vec3d& p,
+                       openvdb::Vec3d* gradIndex)
 {
     const openvdb::Vec3d fl(std::floor(p[0]), std::floor(p[1]), std::floor(p[2]));
     const openvdb::Vec3d t = p - fl;
     const openvdb::Coord ijk(static_cast<int>(fl[0]), static_cast<int>(fl[1]), static_cast<int>(fl[2]));
     float v[2][2][2];
-    openvdb::tools::BoxSampler::getValues(v, acc, ijk);
+    stencil(acc, cache, ijk, v);
     const float value = openvdb::tools::BoxSampler::trilinearInterpolation(v, t);
     if (gradIndex) {
         const double u = t[0], w = t[1], s = t[2];
@@ -66,7 +101,8 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     const double maxWalk = field.bandWidth > 0 ? field.bandWidth + h : 4.0 * h;
     const double tol = 1e-5 * h;
     foot = world;
-    const double phi0 = smp.phi(world);
+    Vec3 g0;
+    const double phi0 = smp.phiAndGradient(world, g0); // g0: the first Newton step's gradient, one fetch
     if (phi0 == 0.0) return 0.0;
     const bool inside = phi0 < 0.0;
     const double sign = inside ? -1.0 : 1.0;
@@ -76,7 +112,7 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     double f = phi0;
     bool converged = false;
     for (int it = 0; it < 32 && !converged; ++it) {
-        const Vec3 g = smp.phiGradient(q);
+        const Vec3 g = it == 0 ? g0 : smp.phiGradient(q);
         const double g2 = g.lengthSqr();
         if (!(g2 > 0.0)) break;  // flat field: no direction to the surface
         Vec3 step = g * (-f / g2);
@@ -144,17 +180,25 @@ LevelField::Sampler::Sampler(const LevelField& field)
 float LevelField::Sampler::phi(const Vec3& world) const
 {
     const openvdb::Vec3d p = mField->phi->transform().worldToIndex(world);
-    return openvdb::tools::BoxSampler::sample(mPhiAcc, p);
+    return trilinear(mPhiAcc, mPhiLeaf, p, nullptr);
 }
 
 Vec3 LevelField::Sampler::phiGradient(const Vec3& world) const
 {
+    Vec3 g;
+    phiAndGradient(world, g);
+    return g;
+}
+
+float LevelField::Sampler::phiAndGradient(const Vec3& world, Vec3& gradient) const
+{
     const openvdb::math::Transform& xform = mField->phi->transform();
     const openvdb::Vec3d p = xform.worldToIndex(world);
     openvdb::Vec3d g;
-    trilinear(mPhiAcc, p, &g);
+    const float value = trilinear(mPhiAcc, mPhiLeaf, p, &g);
     // Chain rule: d phi / d world = J^-T (d phi / d index), J the index-to-world Jacobian.
-    return xform.baseMap()->applyIJT(g, p);
+    gradient = xform.baseMap()->applyIJT(g, p);
+    return value;
 }
 
 double LevelField::Sampler::distance(const Vec3& world) const
@@ -162,7 +206,7 @@ double LevelField::Sampler::distance(const Vec3& world) const
     const double band = mField->bandWidth;
     if (mField->distance) {
         const openvdb::Vec3d p = mField->distance->transform().worldToIndex(world);
-        const double d = openvdb::tools::BoxSampler::sample(mDistAcc, p);
+        const double d = trilinear(mDistAcc, mDistLeaf, p, nullptr);
         return band > 0 ? std::clamp(d, -band, band) : d;
     }
     Vec3 foot;
@@ -177,7 +221,7 @@ Vec3 LevelField::Sampler::distanceGradient(const Vec3& world) const
         const openvdb::math::Transform& xform = mField->distance->transform();
         const openvdb::Vec3d p = xform.worldToIndex(world);
         openvdb::Vec3d gi;
-        trilinear(mDistAcc, p, &gi);
+        trilinear(mDistAcc, mDistLeaf, p, &gi);
         g = xform.baseMap()->applyIJT(gi, p);
     } else {
         Vec3 foot;

@@ -37,6 +37,9 @@ struct LevelField
         float phi(const Vec3& world) const;
         /// Gradient of trilinear phi^l (central differences of the trilinear extension, world units).
         Vec3 phiGradient(const Vec3& world) const;
+        /// phi(world) and phiGradient(world) from one stencil fetch (bitwise the same values as the two
+        /// separate calls, about half their cost).
+        float phiAndGradient(const Vec3& world, Vec3& gradient) const;
         /// Signed distance d^l (world units, positive outside); clamped to +-bandWidth outside the band.
         double distance(const Vec3& world) const;
         /// Gradient of d^l (unit length where defined; zero vector where it vanishes).
@@ -44,10 +47,20 @@ struct LevelField
 
         const LevelField& field() const { return *mField; }
 
+        /// The last leaf a stencil came from (origin and voxel buffer), per grid: most consecutive samples
+        /// fall in the same 8^3 leaf, and reading its buffer directly skips the accessor's per-voxel lookups.
+        struct LeafCache
+        {
+            openvdb::Coord origin = openvdb::Coord::max();
+            const float* data = nullptr;
+        };
+
     private:
         const LevelField* mField;
         openvdb::FloatGrid::ConstAccessor mPhiAcc;
         openvdb::FloatGrid::ConstAccessor mDistAcc;
+        mutable LeafCache mPhiLeaf;
+        mutable LeafCache mDistLeaf;
     };
 
     Sampler sampler() const { return Sampler(*this); }

@@ -39,13 +39,13 @@ struct VertexResult
     bool fallback = false; // found only in the opposite direction
 };
 
-/// March from p along dir (unit) up to tMax in steps dt; return true and the crossing in `out` when a
+/// March from p (where phi is fp) along dir (unit) up to tMax in steps dt; return true and the crossing in `out` when a
 /// crossing with the wanted orientation is found: rising (phi from <0 to >=0) when `rising`, else falling.
-bool find_crossing(const LevelField::Sampler& smp, const Vec3& p, const Vec3& dir, bool rising, double dt,
-                   double tMax, double tol, int maxIter, Vec3& out)
+bool find_crossing(const LevelField::Sampler& smp, const Vec3& p, double fp, const Vec3& dir, bool rising,
+                   double dt, double tMax, double tol, int maxIter, Vec3& out)
 {
     double ta = 0.0;
-    double fa = smp.phi(p);
+    double fa = fp; // phi(p), known to the caller
     if (fa == 0.0) {
         out = p;
         return true;
@@ -185,8 +185,9 @@ std::vector<Vec3> vertex_normals(const Mesh& mesh, const Adjacency& adj, const s
 
 double first_order_distance(const LevelField::Sampler& sampler, const Vec3& p)
 {
-    const double f = sampler.phi(p);
-    const double g = sampler.phiGradient(p).length();
+    Vec3 grad;
+    const double f = sampler.phiAndGradient(p, grad);
+    const double g = grad.length();
     if (!(g > 0.0)) return f == 0.0 ? 0.0 : (f > 0 ? 1e30 : -1e30);
     return f / g;
 }
@@ -221,17 +222,18 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
                 res.failed = true;
                 continue;
             }
-            const double f = smp.phi(p);
+            Vec3 gphi;
+            const double f = smp.phiAndGradient(p, gphi);
             {
                 // Already on S^l (to the tolerance): nothing to search for. This also keeps a vertex on a
                 // fold or a sub-voxel feature, whose normal may disagree with the local sheet, in place.
-                const double gl = smp.phiGradient(p).length();
+                const double gl = gphi.length();
                 if (f == 0.0 || (gl > 0.0 && std::abs(f) / gl < 0.5 * tol)) {
                     res.kase = static_cast<signed char>(f > 0.0 ? 0 : 1);
                     continue;
                 }
             }
-            Vec3 g = field.distance ? smp.distanceGradient(p) : smp.phiGradient(p);
+            Vec3 g = field.distance ? smp.distanceGradient(p) : gphi;
             const bool aligned = nv.dot(g) >= 0.0;
             const bool outside = f > 0.0;
             // Fig. 7: (a) outside+aligned -> along -n; (b),(c),(d) -> along +n.
@@ -240,12 +242,12 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
             const Vec3 dir = alongNormal ? nv : -nv;
             Vec3 q;
             // Along +n the right sheet is crossed from inside to outside (rising phi), along -n falling.
-            bool found = find_crossing(smp, p, dir, alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
+            bool found = find_crossing(smp, p, f, dir, alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
             if (!found && options.tryOppositeDirection) {
                 // The case choice rests on the sign of <n, g>, and g is noise where phi is flat (air or
                 // material far from S^l in a noisy scan): look the other way along the normal line, still
                 // for a crossing whose orientation agrees with n.
-                found = find_crossing(smp, p, -dir, !alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
+                found = find_crossing(smp, p, f, -dir, !alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
                 res.fallback = found;
             }
             if (found) {
