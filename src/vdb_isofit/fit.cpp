@@ -107,16 +107,21 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
 void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
 {
     const Mesh& mesh = h.mesh();
-    const Adjacency adj = Adjacency::build(mesh);
+    // Only the rings of that neighbourhood are needed: first those of the new vertices (to find their
+    // neighbours), then those of the whole neighbourhood (relaxation and projection).
+    std::vector<int> fresh = h.newVertices();
+    std::sort(fresh.begin(), fresh.end());
+    const Adjacency freshAdj = Adjacency::build(mesh, fresh);
     std::vector<unsigned char> fixed(mesh.vertexCount(), 1);
-    for (int v : h.newVertices()) {
+    for (int v : fresh) {
         fixed[v] = 0;
-        for (int k = adj.offset[v]; k < adj.offset[v + 1]; ++k) fixed[adj.ring[k]] = 0;
+        for (int k = freshAdj.offset[v]; k < freshAdj.offset[v + 1]; ++k) fixed[freshAdj.ring[k]] = 0;
     }
     std::vector<int> subset;
     for (size_t v = 0; v < fixed.size(); ++v)
         if (!fixed[v]) subset.push_back(int(v));
     if (subset.empty()) return;
+    const Adjacency adj = Adjacency::build(mesh, subset);
     std::vector<Vec3> before;
     std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
@@ -232,6 +237,8 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
 
     // Coarse-to-fine: fit at level l, then refine against it. With a single level, start at 0.
     int uniformDone = 0;
+    // Successive markings at level 0 re-evaluate only the triangles that changed (refine.h, MarkCache).
+    MarkCache markCache;
     for (int l = std::max(0, L - 1); l >= 0; --l) {
         const auto t0 = Clock::now();
         const LevelField& f = levels[l];
@@ -274,7 +281,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
             const RefineOptions ro = refine_options(l, uniform);
             RefineStats ms;
             std::vector<int> marked;
-            if (!uniform) marked = mark_for_refinement(h.mesh(), f, ro, &ms);
+            if (!uniform) marked = mark_for_refinement(h.mesh(), f, ro, &ms, &markCache);
             if (!uniform && o.refineWorstWithinBudget && T + 6 * marked.size() > o.maxTriangles &&
                 T + 6 * 64 <= o.maxTriangles) {
                 marked = worst_marked(h.mesh(), f, marked, (o.maxTriangles - T) / 6);
@@ -320,7 +327,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         RefineOptions ro = refine_options(0, false);
         // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
         RefineStats ms;
-        std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms);
+        std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro, &ms, &markCache);
         const size_t T0 = h.mesh().triangleCount();
         bool limited = false;
         if (o.refineWorstWithinBudget && T0 + 6 * marked.size() > o.maxTriangles && T0 + 6 * 64 <= o.maxTriangles) {

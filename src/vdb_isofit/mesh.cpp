@@ -183,6 +183,58 @@ Adjacency Adjacency::build(const Mesh& mesh)
     return adj;
 }
 
+Adjacency Adjacency::build(const Mesh& mesh, const std::vector<int>& vertices)
+{
+    const int n = static_cast<int>(mesh.points.size());
+    std::vector<unsigned char> wanted(n, 0);
+    for (int v : vertices) {
+        if (v < 0 || v >= n) throw InternalError("Adjacency::build: vertex " + std::to_string(v) + " out of range");
+        wanted[v] = 1;
+    }
+    // The wedges of the wanted vertices, filled in triangle order as build_wedges() does; order_link()
+    // starts every ring at its smallest neighbour, so the rings equal those of the full build.
+    Wedges w;
+    w.offset.assign(n + 1, 0);
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        for (int i = 0; i < 3; ++i) {
+            if (t[i] < 0 || t[i] >= n || !wanted[t[i]]) continue;
+            if (!index_ok(t, n) || repeated(t))
+                throw InternalError("Adjacency::build: triangle " + std::to_string(f) +
+                                    " has an out-of-range or repeated vertex index");
+            ++w.offset[t[i] + 1];
+        }
+    }
+    for (int v = 0; v < n; ++v) w.offset[v + 1] += w.offset[v];
+    const size_t m = static_cast<size_t>(w.offset[n]);
+    w.from.resize(m);
+    w.to.resize(m);
+    w.face.resize(m);
+    std::vector<int> fill(w.offset.begin(), w.offset.end() - 1);
+    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
+        const Tri& t = mesh.triangles[f];
+        for (int i = 0; i < 3; ++i) {
+            if (t[i] < 0 || t[i] >= n || !wanted[t[i]]) continue;
+            const int k = fill[t[i]]++;
+            w.from[k] = t[(i + 1) % 3];
+            w.to[k] = t[(i + 2) % 3];
+            w.face[k] = static_cast<int>(f);
+        }
+    }
+    LinkScratch scratch;
+    for (int v : vertices) {
+        if (!order_link(w, v, scratch)) {
+            throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
+                                " is not a single oriented cycle (mesh not closed, manifold and oriented)");
+        }
+    }
+    Adjacency adj;
+    adj.offset = std::move(w.offset);
+    adj.ring = std::move(w.from);
+    adj.ringFaces = std::move(w.face);
+    return adj;
+}
+
 ValidationReport validate(const Mesh& mesh, const ValidateOptions& options)
 {
     ValidationReport r;

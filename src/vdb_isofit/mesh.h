@@ -48,6 +48,10 @@ struct Adjacency
     /// Build from a closed, manifold, oriented mesh. Throws InternalError if the mesh is not one
     /// (use validate() for a report instead of an exception).
     static Adjacency build(const Mesh& mesh);
+    /// The rings of the listed vertices only (the same rings, in the same order, as build()); every other
+    /// vertex gets an empty ring. For work on a small part of a big mesh: cost O(triangles) of a light scan
+    /// plus O(listed vertices). Throws InternalError if a listed vertex's link is not one oriented cycle.
+    static Adjacency build(const Mesh& mesh, const std::vector<int>& vertices);
 };
 
 /// What validate() found. ok() when the mesh is closed, manifold, oriented and has no degenerate or

@@ -129,25 +129,32 @@ void check_options(const ProjectOptions& o)
 }
 
 std::vector<Vec3> vertex_normals(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
-                                 const NormalOptions& options, size_t* curvatureUsed)
+                                 const NormalOptions& options, size_t* curvatureUsed,
+                                 const std::vector<int>* subset)
 {
     const size_t n = points.size();
     if (adj.offset.size() != n + 1)
         throw InternalError("vertex_normals: adjacency does not match the mesh (rebuild it after a split)");
     (void)mesh;
     std::vector<Vec3> normals(n, Vec3(0.0));
-    std::vector<unsigned char> used(n, 0);
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, kNormalGrain), [&](const tbb::blocked_range<size_t>& r) {
-        for (size_t v = r.begin(); v != r.end(); ++v) {
+    const size_t m = subset ? subset->size() : n;
+    std::vector<unsigned char> used(m, 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, m, kNormalGrain), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t j = r.begin(); j != r.end(); ++j) {
+            const size_t v = subset ? size_t((*subset)[j]) : j;
             const int b = adj.offset[v], e = adj.offset[v + 1], k = e - b;
             if (k < 3) continue;
             const Vec3& pv = points[v];
             Vec3 face(0.0), kappa(0.0);
             double sumW = 0.0, sumEdge = 0.0;
+            // Ring neighbours i-1, i, i+1 (cyclic) walked without a division per step.
+            int iPrev = k - 1;
             for (int i = 0; i < k; ++i) {
+                const int iNext = i + 1 == k ? 0 : i + 1;
                 const Vec3& pw = points[adj.ring[b + i]];
-                const Vec3& pPrev = points[adj.ring[b + (i + k - 1) % k]];
-                const Vec3& pNext = points[adj.ring[b + (i + 1) % k]];
+                const Vec3& pPrev = points[adj.ring[b + iPrev]];
+                const Vec3& pNext = points[adj.ring[b + iNext]];
+                iPrev = i;
                 face += (pw - pv).cross(pNext - pv);
                 // Eq. 4: the angles opposite edge (v, w) sit at the previous and next ring vertices.
                 const double w = cot_at(pPrev, pv, pw) + cot_at(pNext, pv, pw);
@@ -168,7 +175,7 @@ std::vector<Vec3> vertex_normals(const Mesh& mesh, const Adjacency& adj, const s
                     const double c = kappa.dot(face) / kl;
                     if (std::abs(c) >= options.minCosToFaceNormal) {
                         nv = (c >= 0.0 ? 1.0 : -1.0) * kappa / kl;
-                        used[v] = 1;
+                        used[j] = 1;
                     }
                 }
             }
@@ -201,7 +208,7 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
     if (!field.phi) throw InternalError("project: level has no phi grid (a bug)");
     const size_t n = points.size();
     size_t curvatureUsed = 0;
-    const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals, &curvatureUsed);
+    const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals, &curvatureUsed, subset);
 
     const double h = field.voxelSize;
     const double dt = options.stepVoxels * h;

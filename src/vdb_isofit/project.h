@@ -41,9 +41,12 @@ struct NormalOptions
 
 /// Unit outward normal of every vertex of a closed mesh (positions from `points`, triangles from `mesh`).
 /// Returns one normal per vertex (zero for an unreferenced vertex). If `curvatureUsed` is given it
-/// receives how many vertices used the curvature normal. Parallel, deterministic. Cost O(triangles).
+/// receives how many vertices used the curvature normal. `subset` (optional): only these vertices get a
+/// normal (the others are zero, and adj needs only their rings: Adjacency::build(mesh, vertices)); the
+/// counts are over the subset. Parallel, deterministic. Cost O(triangles), or O(subset).
 std::vector<Vec3> vertex_normals(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
-                                 const NormalOptions& options = {}, size_t* curvatureUsed = nullptr);
+                                 const NormalOptions& options = {}, size_t* curvatureUsed = nullptr,
+                                 const std::vector<int>* subset = nullptr);
 
 struct ProjectOptions
 {
@@ -71,7 +74,8 @@ struct ProjectStats
 
 /// Project vertices onto S^l of `field`. Positions are read from and written to `points` (which may be
 /// `mesh.points` itself, or Hierarchy::points()); `mesh` supplies the triangles, `adj` its one-rings.
-/// `subset`: only these vertices move (the others still shape the normals); null = all vertices.
+/// `subset`: only these vertices move (the others still shape the normals); null = all vertices. With a
+/// subset, adj needs only the subset's rings (Adjacency::build(mesh, *subset)).
 /// Precondition: mesh closed and manifold (adj built from it); field.phi set. Throws OptionError on bad
 /// options.
 /// `failedVertices` (optional) receives the indices of the vertices that failed, ascending.

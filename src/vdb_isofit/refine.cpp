@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 namespace vdb_isofit {
@@ -59,8 +60,36 @@ const std::vector<std::array<double, 3>>& face_sample_weights()
     return w;
 }
 
+namespace {
+constexpr uint32_t kNoKey = ~uint32_t(0);
+
+size_t triple_slot(const Tri& t, size_t mask)
+{
+    const uint64_t h = (uint64_t(uint32_t(t[0])) * 0x9E3779B97F4A7C15ull) ^
+                       (uint64_t(uint32_t(t[1])) * 0xC2B2AE3D27D4EB4Full) ^
+                       (uint64_t(uint32_t(t[2])) * 0x165667B19E3779F9ull);
+    return size_t(h >> 17) & mask;
+}
+
+/// Cached error of triangle tri (vertex order as stored), or false.
+bool cache_find(const MarkCache& c, const Tri& tri, double& err)
+{
+    if (c.keys.empty()) return false;
+    for (size_t i = triple_slot(tri, c.mask);; i = (i + 1) & c.mask) {
+        const uint32_t* k = &c.keys[3 * i];
+        if (k[0] == kNoKey) return false;
+        if (k[0] == uint32_t(tri[0]) && k[1] == uint32_t(tri[1]) && k[2] == uint32_t(tri[2])) {
+            err = c.errors[i];
+            return true;
+        }
+    }
+}
+
+bool same_bits(const Vec3& a, const Vec3& b) { return std::memcmp(&a, &b, sizeof(Vec3)) == 0; }
+} // namespace
+
 std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, const RefineOptions& options,
-                                     RefineStats* stats)
+                                     RefineStats* stats, MarkCache* cache)
 {
     const size_t nt = mesh.triangles.size();
     std::vector<int> marked;
@@ -76,13 +105,48 @@ std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, 
     // 0 = keep, 1 = split, 2 = above epsilon but too small to split
     std::vector<unsigned char> flag(nt, 0);
     std::vector<double> err(nt, 0.0);
+    const bool useCache = cache && cache->field == &field && cache->screen == options.epsilon;
+    const size_t np = useCache ? cache->points.size() : 0;
+    std::vector<unsigned char> hit(useCache ? nt : 0, 0);
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nt, kTriangleGrain), [&](const tbb::blocked_range<size_t>& r) {
         const LevelField::Sampler smp(field);
         for (size_t t = r.begin(); t != r.end(); ++t) {
-            err[t] = triangle_error(mesh, int(t), smp, options.epsilon);
+            const Tri& tri = mesh.triangles[t];
+            bool cached = false;
+            if (useCache && size_t(tri[0]) < np && size_t(tri[1]) < np && size_t(tri[2]) < np &&
+                same_bits(mesh.points[tri[0]], cache->points[tri[0]]) &&
+                same_bits(mesh.points[tri[1]], cache->points[tri[1]]) &&
+                same_bits(mesh.points[tri[2]], cache->points[tri[2]]))
+                cached = cache_find(*cache, tri, err[t]);
+            if (cached) hit[t] = 1;
+            else err[t] = triangle_error(mesh, int(t), smp, options.epsilon);
             if (err[t] > options.epsilon) flag[t] = mean_edge(mesh, int(t)) < 2.0 * options.minEdge ? 2 : 1;
         }
     });
+    if (cache) {
+        // This marking's errors for the next one (serial inserts: the table's contents, and so every later
+        // lookup, do not depend on the thread count).
+        MarkCache& c = *cache;
+        c.reused = 0;
+        for (unsigned char x : hit) c.reused += x;
+        c.field = &field;
+        c.screen = options.epsilon;
+        c.points = mesh.points;
+        size_t slots = 1024;
+        while (slots < 2 * nt) slots *= 2;
+        c.mask = slots - 1;
+        c.keys.assign(3 * slots, kNoKey);
+        c.errors.assign(slots, 0.0);
+        for (size_t t = 0; t < nt; ++t) {
+            const Tri& tri = mesh.triangles[t];
+            size_t i = triple_slot(tri, c.mask);
+            while (c.keys[3 * i] != kNoKey) i = (i + 1) & c.mask;
+            c.keys[3 * i] = uint32_t(tri[0]);
+            c.keys[3 * i + 1] = uint32_t(tri[1]);
+            c.keys[3 * i + 2] = uint32_t(tri[2]);
+            c.errors[i] = err[t];
+        }
+    }
     size_t blocked = 0;
     double mx = 0.0;
     for (size_t t = 0; t < nt; ++t) {
@@ -119,7 +183,7 @@ RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOp
         const std::vector<int> fresh = hierarchy.newVertices();
         if (!fresh.empty()) {
             const Mesh& mesh = hierarchy.mesh();
-            const Adjacency adj = Adjacency::build(mesh);
+            const Adjacency adj = Adjacency::build(mesh, fresh); // their rings only
             st.projection = project(mesh, adj, field, hierarchy.points(), options.projection, &fresh);
         }
     }

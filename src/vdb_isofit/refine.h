@@ -17,6 +17,7 @@
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 namespace vdb_isofit {
@@ -44,10 +45,28 @@ struct RefineStats
 /// Barycentric weights of the face samples used by refinement and by the error measurement.
 const std::vector<std::array<double, 3>>& face_sample_weights();
 
+/// The face-sample errors of the last marking, kept so that the next marking against the same field and
+/// epsilon evaluates only the triangles that changed. A triangle's error is a function of its three
+/// vertices (in order) and their positions, so one whose vertex triple is in the cache and whose positions
+/// are bitwise those of the last marking gets the cached value: the result is exactly that of a full
+/// marking. Between adaptive rounds only the refined neighbourhood changes, so the cost follows it.
+struct MarkCache
+{
+    const LevelField* field = nullptr; ///< what the entries were computed against
+    double screen = 0.0;               ///< RefineOptions::epsilon they were computed with
+    std::vector<Vec3> points;          ///< vertex positions at the last marking
+    std::vector<uint32_t> keys;        ///< open-addressing table of triangle triples (3 per slot), empty = ~0
+    std::vector<double> errors;        ///< error per slot
+    size_t mask = 0;                   ///< slots - 1 (a power of two minus one)
+    size_t reused = 0;                 ///< triangles taken from the cache by the last marking (diagnostics)
+};
+
 /// Mark leaf triangles of `mesh` for refinement (see the file comment); returns their indices ascending.
-/// Fills the marking fields of `stats` when given. Parallel, deterministic. Cost O(triangles * 7 samples).
+/// Fills the marking fields of `stats` when given. `cache` (optional): reuse the errors of the previous
+/// marking for unchanged triangles, then store this marking's (MarkCache). Parallel, deterministic.
+/// Cost O(triangles * 7 samples), or O(triangles) plus the samples of the changed triangles with a cache.
 std::vector<int> mark_for_refinement(const Mesh& mesh, const LevelField& field, const RefineOptions& options,
-                                     RefineStats* stats = nullptr);
+                                     RefineStats* stats = nullptr, MarkCache* cache = nullptr);
 
 /// One refinement pass on the hierarchy against level `field`: mark, split, project new vertices.
 /// `premarked`: triangles already marked by mark_for_refinement() on the current leaf mesh with the same

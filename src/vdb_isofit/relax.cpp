@@ -27,29 +27,45 @@ RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& poin
     const size_t n = points.size();
     if (fixed && fixed->size() != n) throw InternalError("relax: fixed mask size does not match the mesh");
 
+    // The vertices that move (all, or those not fixed): only they need a normal and a new position, so a
+    // relaxation of a small neighbourhood costs that neighbourhood (and adj needs only their rings).
+    std::vector<int> freeList;
+    if (fixed) {
+        for (size_t v = 0; v < n; ++v)
+            if (!(*fixed)[v]) freeList.push_back(int(v));
+    }
+    const std::vector<int>* subset = fixed ? &freeList : nullptr;
+    const size_t m = fixed ? freeList.size() : n;
+
     RelaxStats st;
-    std::vector<Vec3> next(n);
-    std::vector<double> moved(n, 0.0);
+    std::vector<Vec3> next(m);
+    std::vector<double> moved(m, 0.0);
     for (int it = 0; it < options.iterations; ++it) {
-        const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals);
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, kRelaxGrain), [&](const tbb::blocked_range<size_t>& r) {
-            for (size_t v = r.begin(); v != r.end(); ++v) {
+        const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals, nullptr, subset);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, m, kRelaxGrain), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t j = r.begin(); j != r.end(); ++j) {
+                const size_t v = subset ? size_t(freeList[j]) : j;
                 const int b = adj.offset[v], e = adj.offset[v + 1];
-                next[v] = points[v];
-                moved[v] = 0.0;
-                if (e == b || (fixed && (*fixed)[v])) continue;
+                next[j] = points[v];
+                moved[j] = 0.0;
+                if (e == b) continue;
                 Vec3 lap(0.0);
                 for (int k = b; k < e; ++k) lap += points[adj.ring[k]];
                 lap = lap / double(e - b) - points[v];
                 const Vec3& nv = normals[v];
                 const Vec3 t = lap - lap.dot(nv) * nv; // eq. 6 (nv is zero only on degenerate rings)
-                next[v] = points[v] + options.damping * t;
-                moved[v] = options.damping * t.length();
+                next[j] = points[v] + options.damping * t;
+                moved[j] = options.damping * t.length();
             }
         });
-        points.swap(next);
+        // Every new position depends only on the old ones (double buffer); write back after the sweep.
+        if (subset) {
+            for (size_t j = 0; j < m; ++j) points[freeList[j]] = next[j];
+        } else {
+            points.swap(next);
+        }
         double sum = 0.0, mx = 0.0;
-        for (double d : moved) { // serial: order-independent result
+        for (double d : moved) { // serial: order-independent result (fixed vertices add exactly 0)
             sum += d;
             mx = std::max(mx, d);
         }

@@ -33,7 +33,8 @@ struct RelaxStats
 };
 
 /// Relax all vertices of `mesh` (positions read from and written to `points`, which may be mesh.points or
-/// Hierarchy::points()). `fixed` (optional, size vertexCount): vertices with a nonzero entry do not move.
+/// Hierarchy::points()). `fixed` (optional, size vertexCount): vertices with a nonzero entry do not move
+/// (and cost nothing: adj needs only the rings of the others, see Adjacency::build(mesh, vertices)).
 /// Precondition: closed manifold mesh, adj built from it. Throws OptionError on bad options.
 RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& points,
                  const RelaxOptions& options = {}, const std::vector<unsigned char>* fixed = nullptr);
