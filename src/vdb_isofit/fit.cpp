@@ -395,7 +395,9 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
 {
     const Mesh& m = h.mesh();
     const double h0 = f0.voxelSize;
-    const SurfaceError e = surface_error(m, f0, epsilonWorld);
+    // First order below 0.05 voxel (refine.h): there it agrees with d^0 to ~1e-3 voxel, and it is one
+    // stencil fetch instead of a Newton walk per sample (the measurement cost ~10% of the whole run).
+    const SurfaceError e = surface_error(m, f0, epsilonWorld, 0.05 * h0);
     stats.error.samples = e.samples;
     stats.error.meanWorld = e.mean;
     stats.error.maxWorld = e.max;

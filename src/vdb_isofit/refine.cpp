@@ -191,7 +191,7 @@ RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOp
     return st;
 }
 
-SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold)
+SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold, double firstOrderBelow)
 {
     const size_t nt = mesh.triangles.size();
     const size_t ns = face_sample_weights().size();
@@ -204,7 +204,9 @@ SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double thr
             const Vec3& b = mesh.points[tri[1]];
             const Vec3& c = mesh.points[tri[2]];
             for (const auto& w : face_sample_weights()) {
-                const double d = std::abs(smp.distance(w[0] * a + w[1] * b + w[2] * c));
+                const Vec3 p = w[0] * a + w[1] * b + w[2] * c;
+                double d = firstOrderBelow > 0.0 ? std::abs(first_order_distance(smp, p)) : firstOrderBelow;
+                if (!(d < firstOrderBelow)) d = std::abs(smp.distance(p));
                 sum[t] += d;
                 mx[t] = std::max(mx[t], d);
             }

@@ -84,6 +84,10 @@ struct SurfaceError
 };
 /// Measure |d^l| at face samples (face_sample_weights()). Parallel, deterministic (per-triangle values
 /// reduced serially). `threshold` (world units) counts triangles above it; <= 0 counts none.
-SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold = 0.0);
+/// `firstOrderBelow` (world units, >= 0; 0 = never): a sample whose first-order distance |phi|/|grad phi|
+/// is below this takes that value instead of the exact d^l (one stencil fetch instead of a Newton walk;
+/// near S^l they agree to second order: ~1% at 0.05 voxel from a surface of 3-voxel curvature radius).
+SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold = 0.0,
+                           double firstOrderBelow = 0.0);
 
 } // namespace vdb_isofit
