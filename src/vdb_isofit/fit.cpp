@@ -405,12 +405,18 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
     stats.error.maxVoxels = e.max / h0;
     stats.error.trianglesAboveEpsilon = e.trianglesAbove;
     {
-        const LevelField::Sampler smp(f0);
-        double mx = 0.0;
         // First order is exact near S^0; where phi is flat (a vertex left far off) it is unbounded, and the
-        // band-clamped d^0 is the meaningful value.
-        for (const Vec3& p : m.points)
-            mx = std::max(mx, std::min(std::abs(first_order_distance(smp, p)), std::abs(smp.distance(p))));
+        // band-clamped d^0 is the meaningful value. Per-vertex values in parallel, max taken serially.
+        std::vector<double> dv(m.points.size(), 0.0);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, m.points.size(), 1024), [&](const tbb::blocked_range<size_t>& r) {
+            const LevelField::Sampler smp(f0);
+            for (size_t v = r.begin(); v != r.end(); ++v) {
+                const Vec3& p = m.points[v];
+                dv[v] = std::min(std::abs(first_order_distance(smp, p)), std::abs(smp.distance(p)));
+            }
+        });
+        double mx = 0.0;
+        for (double d : dv) mx = std::max(mx, d);
         stats.error.vertexMaxVoxels = mx / h0;
     }
     stats.vertices = m.vertexCount();
@@ -424,19 +430,28 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
     stats.genus = topo.genus;
     // Shape quality: valences and angles.
     std::vector<int> valence(m.vertexCount(), 0);
-    double minAngle = 180.0, sumMin = 0.0;
-    for (const Tri& t : m.triangles) {
-        double mn = 180.0;
-        for (int i = 0; i < 3; ++i) {
-            ++valence[t[i]];
-            const Vec3 a = m.points[t[(i + 1) % 3]] - m.points[t[i]];
-            const Vec3 b = m.points[t[(i + 2) % 3]] - m.points[t[i]];
-            const double la = a.length(), lb = b.length();
-            const double c = (la > 0 && lb > 0) ? std::max(-1.0, std::min(1.0, a.dot(b) / (la * lb))) : 1.0;
-            mn = std::min(mn, std::acos(c) * 180.0 / 3.14159265358979323846);
+    // Minimum angle per triangle in parallel; sums and counts serially in triangle order (deterministic).
+    std::vector<double> triMin(m.triangles.size(), 180.0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, m.triangles.size(), 2048), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t k = r.begin(); k != r.end(); ++k) {
+            const Tri& t = m.triangles[k];
+            double mn = 180.0;
+            for (int i = 0; i < 3; ++i) {
+                const Vec3 a = m.points[t[(i + 1) % 3]] - m.points[t[i]];
+                const Vec3 b = m.points[t[(i + 2) % 3]] - m.points[t[i]];
+                const double la = a.length(), lb = b.length();
+                const double c = (la > 0 && lb > 0) ? std::max(-1.0, std::min(1.0, a.dot(b) / (la * lb))) : 1.0;
+                mn = std::min(mn, std::acos(c) * 180.0 / 3.14159265358979323846);
+            }
+            triMin[k] = mn;
         }
-        minAngle = std::min(minAngle, mn);
-        sumMin += mn;
+    });
+    double minAngle = 180.0, sumMin = 0.0;
+    for (size_t k = 0; k < m.triangles.size(); ++k) {
+        const Tri& t = m.triangles[k];
+        for (int i = 0; i < 3; ++i) ++valence[t[i]];
+        minAngle = std::min(minAngle, triMin[k]);
+        sumMin += triMin[k];
     }
     size_t six = 0;
     for (int v : valence) six += v == 6 ? 1 : 0; // closed mesh: triangles at a vertex == its valence

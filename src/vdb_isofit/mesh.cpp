@@ -2,6 +2,10 @@
 
 #include "vdb_isofit/errors.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -113,6 +117,23 @@ bool order_link(Wedges& w, int v, LinkScratch& s)
     return true;
 }
 
+// order_link() for the listed vertices (all when `vertices` is null), in parallel: every call touches only
+// its own vertex's wedge range. ok[v] (size V) receives the result of each listed vertex (others 1).
+void order_links(Wedges& w, const std::vector<int>* vertices, std::vector<unsigned char>& ok)
+{
+    const size_t n = w.offset.size() - 1;
+    ok.assign(n, 1);
+    const size_t m = vertices ? vertices->size() : n;
+    tbb::enumerable_thread_specific<LinkScratch> scratch;
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 2048), [&](const tbb::blocked_range<size_t>& r) {
+        LinkScratch& s = scratch.local();
+        for (size_t j = r.begin(); j != r.end(); ++j) {
+            const int v = vertices ? (*vertices)[j] : int(j);
+            ok[v] = order_link(w, v, s) ? 1 : 0;
+        }
+    });
+}
+
 Vec3 cross_of(const Mesh& mesh, const Tri& t)
 {
     const Vec3& a = mesh.points[t[0]];
@@ -148,11 +169,14 @@ std::vector<int> bucket_edges(const Mesh& mesh, std::vector<EdgeUse>& uses)
             uses[fill[std::min(a, b)]++] = EdgeUse{std::max(a, b), static_cast<int>(f), a < b};
         }
     }
-    for (int v = 0; v < n; ++v)
-        std::sort(uses.begin() + offset[v], uses.begin() + offset[v + 1],
-            [](const EdgeUse& x, const EdgeUse& y) {
-                return x.hi != y.hi ? x.hi < y.hi : x.face < y.face;
-            });
+    // Buckets are independent: sorted in parallel (same result for any thread count).
+    tbb::parallel_for(tbb::blocked_range<int>(0, n, 4096), [&](const tbb::blocked_range<int>& r) {
+        for (int v = r.begin(); v != r.end(); ++v)
+            std::sort(uses.begin() + offset[v], uses.begin() + offset[v + 1],
+                [](const EdgeUse& x, const EdgeUse& y) {
+                    return x.hi != y.hi ? x.hi < y.hi : x.face < y.face;
+                });
+    });
     return offset;
 }
 
@@ -169,9 +193,10 @@ Adjacency Adjacency::build(const Mesh& mesh)
         }
     }
     Wedges w = build_wedges(mesh);
-    LinkScratch scratch;
-    for (int v = 0; v < n; ++v) {
-        if (!order_link(w, v, scratch)) {
+    std::vector<unsigned char> ok;
+    order_links(w, nullptr, ok);
+    for (int v = 0; v < n; ++v) { // the first bad vertex, whatever the thread count
+        if (!ok[v]) {
             throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
                                 " is not a single oriented cycle (mesh not closed, manifold and oriented)");
         }
@@ -221,9 +246,18 @@ Adjacency Adjacency::build(const Mesh& mesh, const std::vector<int>& vertices)
             w.face[k] = static_cast<int>(f);
         }
     }
-    LinkScratch scratch;
-    for (int v : vertices) {
-        if (!order_link(w, v, scratch)) {
+    // Distinct listed vertices (a vertex listed twice must not be ordered by two threads at once).
+    std::vector<int> distinct;
+    distinct.reserve(vertices.size());
+    for (int v : vertices)
+        if (wanted[v] == 1) {
+            wanted[v] = 2;
+            distinct.push_back(v);
+        }
+    std::vector<unsigned char> ok;
+    order_links(w, &distinct, ok);
+    for (int v : distinct) {
+        if (!ok[v]) {
             throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
                                 " is not a single oriented cycle (mesh not closed, manifold and oriented)");
         }
@@ -309,14 +343,16 @@ ValidationReport validate(const Mesh& mesh, const ValidateOptions& options)
     // Vertex links: a single cycle each (catches bow-tie vertices whose edges all look fine).
     // Only meaningful once edges are two-sided and oriented; otherwise the edge message says enough.
     Wedges w = build_wedges(mesh);
-    LinkScratch scratch;
+    // Links ordered in parallel up front (each touches only its own vertex), reported in vertex order.
+    std::vector<unsigned char> linkOk;
+    if (r.closed && r.oriented && r.manifold) order_links(w, nullptr, linkOk);
     for (int v = 0; v < n; ++v) {
         if (w.offset[v + 1] == w.offset[v]) {
             ++r.unreferencedVertices;
             note("vertex " + std::to_string(v) + " is used by no triangle");
             continue;
         }
-        if (r.closed && r.oriented && r.manifold && !order_link(w, v, scratch)) {
+        if (r.closed && r.oriented && r.manifold && !linkOk[v]) {
             r.manifold = false;
             note("the link of vertex " + std::to_string(v) + " is not a single cycle (non-manifold vertex)");
         }
