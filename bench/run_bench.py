@@ -62,7 +62,9 @@ CASES = [
     {"name": "vessel512", "synth": ["vessel", "--size", "512"], "iso": 500.0, "volume": "512^3", "topology": (1, 0),
      "source": "synthetic: the same vessel at half the voxel size (scaling)"},
     {"name": "brain", "scan": "ch2bet.nii.gz", "iso": None, "volume": "181x217x181",
-     "source": "MRI T1, skull-stripped Colin27 (Debian mricron-data)"},
+     "source": "MRI T1, skull-stripped Colin27 (Debian mricron-data)",
+     # the opt-in path for guard-limited one-level runs, measured next to the default
+     "variants": [("vdb_isofit --coarsen-base", ["--coarsen-base"])]},
     {"name": "skull", "scan": "skull_2.9.inr", "iso": 2.9, "volume": "64^3",
      "source": "CT skull, anisotropic voxels (Debian libcgal-demo)"},
 ]
@@ -370,6 +372,26 @@ class Bench:
                     self.fatal.append(name + ": mesh_compare on vdb_isofit's output failed")
                 else:
                     fit_tris = cmp_["mesh"]["triangles"]
+        # Variants (other vdb_isofit options on the same case): one run each, compared like the default.
+        res["variants"] = []
+        for k, (label, extra) in enumerate(case.get("variants", [])):
+            tag = "variant%d" % k
+            ply = os.path.join(cdir, tag + ".ply")
+            sjs = os.path.join(cdir, tag + ".stats.json")
+            for stale in (ply, sjs):
+                if os.path.exists(stale):
+                    os.remove(stale)
+            vr = run_timed([self.bin["vdb_isofit"], vdb, "-o", ply, "--iso", isoarg, "--stats", sjs, "--quiet"]
+                           + extra, logs, tag)
+            vr["stats"] = load_json(sjs)
+            cmp_ = None
+            if vr["ok"] and os.path.exists(ply):
+                rc, _, _ = run_plain([self.bin["compare"], ply, ref_ply, "--voxel", repr(voxel),
+                                      "--json", os.path.join(cdir, "compare_%s.json" % tag)])
+                cmp_ = load_json(os.path.join(cdir, "compare_%s.json" % tag)) if rc == 0 else None
+            if cmp_ is None:
+                res["failures"].append({"what": label, "message": " | ".join(vr.get("stderr_tail", []))})
+            res["variants"].append({"label": label, "run": vr, "compare": cmp_})
         t1, t2 = res["runs"].get("fit_t1", {}), res["runs"].get("fit_t2", {})
         res["threads_identical"] = (t1.get("sha256") is not None and t1.get("sha256") == t2.get("sha256"))
 
@@ -579,6 +601,9 @@ def render(results, machine, command, lead_notes):
         cf = get(r, "compare", "fit")
         if cf:
             rows.append(("vdb_isofit", cf["mesh"], cf["distance"]["symmetric"], get(r, "runs", "fit")))
+        for v in r.get("variants", []):
+            if v["compare"]:
+                rows.append((v["label"], v["compare"]["mesh"], v["compare"]["distance"]["symmetric"], v["run"]))
         for label, m, d, run in rows:
             L.append("| %s | %s | %d | %s | %s | %s | %s | %s | %.1f | %.2f%% | %.2f%% | %.2f%% | %.1f%% | %s | %s "
                      "| %d (%d) | %d (%d) | %s | %s |" % (
