@@ -42,6 +42,13 @@ std::string message_of(Fn&& fn)
     return "";
 }
 
+/// The i-th of a fixed spiral of unit directions (spread over the sphere).
+Vec3 sphere_direction(int i)
+{
+    const double th = 0.37 * i, ph = 0.11 * i;
+    return Vec3(std::sin(ph) * std::cos(th), std::sin(ph) * std::sin(th), std::cos(ph));
+}
+
 /// Max |d_a - d_b| in voxels at random points within `within` voxels of the analytic surface.
 double surface_difference(const LevelField& a, const LevelField& b, const TestShape& shape, double within)
 {
@@ -146,9 +153,7 @@ TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled 
         const auto smp = f.sampler();
         double worst = 0.0;
         for (int i = 0; i < 500; ++i) {
-            const double th = 0.37 * i, ph = 0.11 * i;
-            const Vec3 dir(std::sin(ph) * std::cos(th), std::sin(ph) * std::sin(th), std::cos(ph));
-            const Vec3 p = dir * (9.0 + 0.3 * std::sin(1.7 * i));
+            const Vec3 p = sphere_direction(i) * (9.0 + 0.3 * std::sin(1.7 * i));
             worst = std::max(worst, std::abs(smp.distance(p) - s2.sdf(p)));
         }
         CHECK(worst < 0.1 * 1.25);  // a tenth of the coarsest input spacing
@@ -187,9 +192,7 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
         const auto smp = f.sampler();
         double worst = 0.0;
         for (int i = 0; i < 500; ++i) {
-            const double th = 0.37 * i, ph = 0.11 * i;
-            const Vec3 dir(std::sin(ph) * std::cos(th), std::sin(ph) * std::sin(th), std::cos(ph));
-            const openvdb::Vec3d p = c0 + dir * 9.0;
+            const openvdb::Vec3d p = c0 + sphere_direction(i) * 9.0;
             const openvdb::Vec3d q = a.phi->transform().indexToWorld(xf->worldToIndex(p));
             worst = std::max(worst, std::abs(smp.distance(q)));  // working-space units
         }

@@ -35,14 +35,18 @@ bool index_ok(const Tri& t, int n)
 bool repeated(const Tri& t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; }
 
 // Triangles with an index out of range or a repeated vertex are left out (validate() reports them).
-Wedges build_wedges(const Mesh& mesh)
+// `wanted` (optional, one flag per vertex): only the wedges at those vertices, in the same order as in the
+// full build, so partial rings equal the full ones.
+Wedges build_wedges(const Mesh& mesh, const std::vector<unsigned char>* wanted = nullptr)
 {
     const int n = static_cast<int>(mesh.points.size());
+    auto take = [&](int v) { return !wanted || (*wanted)[v]; };
     Wedges w;
     w.offset.assign(n + 1, 0);
     for (const Tri& t : mesh.triangles) {
         if (!index_ok(t, n) || repeated(t)) continue;
-        for (int i = 0; i < 3; ++i) ++w.offset[t[i] + 1];
+        for (int i = 0; i < 3; ++i)
+            if (take(t[i])) ++w.offset[t[i] + 1];
     }
     for (int v = 0; v < n; ++v) w.offset[v + 1] += w.offset[v];
     const size_t m = static_cast<size_t>(w.offset[n]);
@@ -54,6 +58,7 @@ Wedges build_wedges(const Mesh& mesh)
         const Tri& t = mesh.triangles[f];
         if (!index_ok(t, n) || repeated(t)) continue;
         for (int i = 0; i < 3; ++i) {
+            if (!take(t[i])) continue;
             const int k = fill[t[i]]++;
             w.from[k] = t[(i + 1) % 3];
             w.to[k] = t[(i + 2) % 3];
@@ -182,6 +187,33 @@ std::vector<int> bucket_edges(const Mesh& mesh, std::vector<EdgeUse>& uses)
 
 } // namespace
 
+namespace {
+
+/// Order the links of `subset` (null: every vertex), check that each closed into one oriented cycle (the
+/// first bad vertex in `subset` order, whatever the thread count), and move the wedges into an Adjacency.
+Adjacency ordered_adjacency(Wedges& w, const std::vector<int>* subset)
+{
+    std::vector<unsigned char> ok;
+    order_links(w, subset, ok);
+    auto check = [&](int v) {
+        if (!ok[v])
+            throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
+                                " is not a single oriented cycle (mesh not closed, manifold and oriented)");
+    };
+    if (subset) {
+        for (int v : *subset) check(v);
+    } else {
+        for (int v = 0; v + 1 < int(w.offset.size()); ++v) check(v);
+    }
+    Adjacency adj;
+    adj.offset = std::move(w.offset);
+    adj.ring = std::move(w.from);
+    adj.ringFaces = std::move(w.face);
+    return adj;
+}
+
+} // namespace
+
 Adjacency Adjacency::build(const Mesh& mesh)
 {
     const int n = static_cast<int>(mesh.points.size());
@@ -193,19 +225,7 @@ Adjacency Adjacency::build(const Mesh& mesh)
         }
     }
     Wedges w = build_wedges(mesh);
-    std::vector<unsigned char> ok;
-    order_links(w, nullptr, ok);
-    for (int v = 0; v < n; ++v) { // the first bad vertex, whatever the thread count
-        if (!ok[v]) {
-            throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
-                                " is not a single oriented cycle (mesh not closed, manifold and oriented)");
-        }
-    }
-    Adjacency adj;
-    adj.offset = std::move(w.offset);
-    adj.ring = std::move(w.from);
-    adj.ringFaces = std::move(w.face);
-    return adj;
+    return ordered_adjacency(w, nullptr);
 }
 
 Adjacency Adjacency::build(const Mesh& mesh, const std::vector<int>& vertices)
@@ -216,36 +236,16 @@ Adjacency Adjacency::build(const Mesh& mesh, const std::vector<int>& vertices)
         if (v < 0 || v >= n) throw InternalError("Adjacency::build: vertex " + std::to_string(v) + " out of range");
         wanted[v] = 1;
     }
-    // The wedges of the wanted vertices, filled in triangle order as build_wedges() does; order_link()
-    // starts every ring at its smallest neighbour, so the rings equal those of the full build.
-    Wedges w;
-    w.offset.assign(n + 1, 0);
+    // A bad triangle at a wanted vertex is an error here (build_wedges() would leave it out).
     for (size_t f = 0; f < mesh.triangles.size(); ++f) {
         const Tri& t = mesh.triangles[f];
-        for (int i = 0; i < 3; ++i) {
-            if (t[i] < 0 || t[i] >= n || !wanted[t[i]]) continue;
-            if (!index_ok(t, n) || repeated(t))
+        for (int i = 0; i < 3; ++i)
+            if (t[i] >= 0 && t[i] < n && wanted[t[i]] && (!index_ok(t, n) || repeated(t)))
                 throw InternalError("Adjacency::build: triangle " + std::to_string(f) +
                                     " has an out-of-range or repeated vertex index");
-            ++w.offset[t[i] + 1];
-        }
     }
-    for (int v = 0; v < n; ++v) w.offset[v + 1] += w.offset[v];
-    const size_t m = static_cast<size_t>(w.offset[n]);
-    w.from.resize(m);
-    w.to.resize(m);
-    w.face.resize(m);
-    std::vector<int> fill(w.offset.begin(), w.offset.end() - 1);
-    for (size_t f = 0; f < mesh.triangles.size(); ++f) {
-        const Tri& t = mesh.triangles[f];
-        for (int i = 0; i < 3; ++i) {
-            if (t[i] < 0 || t[i] >= n || !wanted[t[i]]) continue;
-            const int k = fill[t[i]]++;
-            w.from[k] = t[(i + 1) % 3];
-            w.to[k] = t[(i + 2) % 3];
-            w.face[k] = static_cast<int>(f);
-        }
-    }
+    // order_link() starts every ring at its smallest neighbour, so the rings equal those of the full build.
+    Wedges w = build_wedges(mesh, &wanted);
     // Distinct listed vertices (a vertex listed twice must not be ordered by two threads at once).
     std::vector<int> distinct;
     distinct.reserve(vertices.size());
@@ -254,19 +254,7 @@ Adjacency Adjacency::build(const Mesh& mesh, const std::vector<int>& vertices)
             wanted[v] = 2;
             distinct.push_back(v);
         }
-    std::vector<unsigned char> ok;
-    order_links(w, &distinct, ok);
-    for (int v : distinct) {
-        if (!ok[v]) {
-            throw InternalError("Adjacency::build: the link of vertex " + std::to_string(v) +
-                                " is not a single oriented cycle (mesh not closed, manifold and oriented)");
-        }
-    }
-    Adjacency adj;
-    adj.offset = std::move(w.offset);
-    adj.ring = std::move(w.from);
-    adj.ringFaces = std::move(w.face);
-    return adj;
+    return ordered_adjacency(w, &distinct);
 }
 
 ValidationReport validate(const Mesh& mesh, const ValidateOptions& options)
