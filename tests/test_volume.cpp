@@ -211,6 +211,42 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
     CHECK_THROWS_AS(make_volume(make_fog_grid(sphere_shape(9.0), xf), refuse), InputError);
 }
 
+TEST_CASE("read_volume: a file cut anywhere in its voxel data is an InputError, a whole one reads exactly",
+          "[volume][errors]")
+{
+    namespace fs = std::filesystem;
+    const TestShape shape = standard_shape(ShapeKind::Torus, 48);
+    auto density = make_fog_grid(shape, 1.0);
+    density->setName("density");
+    for (bool blosc : {false, true}) {
+        CAPTURE(blosc);
+        const std::string whole = temp_path(blosc ? "whole_blosc.vdb" : "whole_zip.vdb");
+        {
+            openvdb::io::File f(whole);
+            if (blosc && openvdb::io::Archive::hasBloscCompression())
+                f.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
+            f.write({density});
+            f.close();
+        }
+        VolumeOptions vo;
+        vo.iso = 500.0;
+        const Volume v = read_volume(whole, vo);  // loaded in parallel: the same values as the grid
+        size_t differ = 0;
+        for (auto it = density->cbeginValueOn(); it; ++it)
+            differ += v.phi->tree().getValue(it.getCoord()) != float(-(double(*it) - 500.0));
+        CHECK(differ == 0);
+        CHECK(v.activeVoxels == density->activeVoxelCount());
+        const auto size = fs::file_size(whole);
+        for (double cut : {0.2, 0.5, 0.8, 0.95, 0.99, 0.999}) {
+            CAPTURE(cut);
+            const std::string part = temp_path("cut.vdb");
+            fs::copy_file(whole, part, fs::copy_options::overwrite_existing);
+            fs::resize_file(part, uintmax_t(double(size) * cut));
+            CHECK_THROWS_AS(read_volume(part, vo), InputError);
+        }
+    }
+}
+
 TEST_CASE("bad input through the library: typed exceptions with one-line messages", "[volume][errors]")
 {
     namespace fs = std::filesystem;
