@@ -5,6 +5,7 @@
 /// distance: normalized already, < 0 inside).
 
 #include "vdb_isofit/field.h"
+#include "vdb_isofit/hierarchy.h"
 #include "vdb_isofit/mesh.h"
 
 #include <openvdb/openvdb.h>
@@ -130,6 +131,15 @@ inline LevelField shell_field(double inner, double outer, double voxelSize = 1.0
             return std::max(r - outer, inner - r);
         },
         outer + 6 * voxelSize, voxelSize, 8 * voxelSize);
+}
+
+/// Edges of leaf triangles that have a midpoint vertex (hanging nodes: a closed red-green mesh has none).
+inline size_t hanging_vertices(const Hierarchy& h)
+{
+    size_t n = 0;
+    for (const Tri& t : h.mesh().triangles)
+        for (int e = 0; e < 3; ++e) n += h.midpoint(t[e], t[(e + 1) % 3]) >= 0 ? 1 : 0;
+    return n;
 }
 
 } // namespace vdb_isofit::test

@@ -28,13 +28,6 @@ std::vector<LevelField> sphere_levels()
     return lv;
 }
 
-size_t hanging_vertices(const Hierarchy& h)
-{
-    size_t n = 0;
-    for (const Tri& t : h.mesh().triangles)
-        for (int e = 0; e < 3; ++e) n += h.midpoint(t[e], t[(e + 1) % 3]) >= 0 ? 1 : 0;
-    return n;
-}
 } // namespace
 
 TEST_CASE("fit_hierarchy shrinks a coarse mesh onto S^0 level by level", "[fit]")

@@ -24,13 +24,6 @@ LevelField bumpy_field()
         16.0, 1.0, 6.0);
 }
 
-size_t hanging_vertices(const Hierarchy& h)
-{
-    size_t n = 0;
-    for (const Tri& t : h.mesh().triangles)
-        for (int e = 0; e < 3; ++e) n += h.midpoint(t[e], t[(e + 1) % 3]) >= 0 ? 1 : 0;
-    return n;
-}
 } // namespace
 
 TEST_CASE("a uniform refinement step multiplies the triangles by 4 and projects the new vertices", "[refine]")
