@@ -334,23 +334,23 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
             marked = worst_marked(h.mesh(), f0, marked, (o.maxTriangles - T0) / 6);
             limited = true;
         }
-        if (T0 + 6 * marked.size() > o.maxTriangles) {
-            stats.stopReason = "triangle limit reached";
+        // Ending the adaptive rounds early: the round's figures are recorded as they are.
+        auto record_stop = [&](const char* reason) {
+            stats.stopReason = reason;
             ls.trianglesOut = h.mesh().triangleCount();
             ls.verticesOut = h.mesh().vertexCount();
             ls.seconds = seconds_since(t0);
             stats.perLevel.push_back(ls);
+        };
+        if (T0 + 6 * marked.size() > o.maxTriangles) {
+            record_stop("triangle limit reached");
             break;
         }
         // Refining around vertices whose projection failed only multiplies them (their triangles exceed
         // epsilon because the vertex is off the surface, and their new midpoints fail too): stop when the
         // failures grew in this round.
         if (k > 0 && ls.projectionFailures > prev.projectionFailures) {
-            stats.stopReason = "projection failures grew";
-            ls.trianglesOut = h.mesh().triangleCount();
-            ls.verticesOut = h.mesh().vertexCount();
-            ls.seconds = seconds_since(t0);
-            stats.perLevel.push_back(ls);
+            record_stop("projection failures grew");
             break;
         }
         const RefineStats rs = refine(h, f0, ro, &marked);
