@@ -1,10 +1,15 @@
 // vdb_isofit_synth: the benchmark's synthetic volumes, CT-like (issue 4).
 //
 //   vdb_isofit_synth CASE OUTPUT.vdb [--size N] [--noise SIGMA] [--blur SIGMA] [--seed K] [--quiet]
+//   vdb_isofit_synth mesh OUTPUT.vdb --mesh FILE --voxel H [--scale S] [--level-set] [--band W] [...]
 //   CASE: shell  thin spherical shell, mid radius 40, wall 3 (world units; default 128^3, voxel 1)
 //         torus  solid torus R 30, r 10, tilted 30 deg about x and 20 deg about y (default 128^3, voxel 1)
 //         vessel amphora-like open vessel of revolution, wall 3, closed bottom, open rounded rim, in a box of
 //                256 world units (default 256^3, voxel 1; --size 512 gives the same vessel at voxel 0.5)
+//   CASE: mesh   a closed triangle mesh (--mesh FILE.{off,ply,obj}, scaled by --scale) at voxel --voxel (world
+//                units), made with OpenVDB's tools::meshToLevelSet: with --level-set a narrow-band level set
+//                (grid "surface", iso 0, half width --band voxels); otherwise a CT-like fog volume made from
+//                the same signed distance: material 1000 inside, air 0, blurred and noisy as below (iso 500)
 //
 // Every case is a dense FloatGrid "density" (class fog volume), CT-like: material 1000, air 0, blurred by a
 // Gaussian of --blur voxels of the 256/128 case (default 1; the blur is applied analytically to the
@@ -16,7 +21,11 @@
 #include "cli_args.h"
 
 #include <openvdb/openvdb.h>
+#include <openvdb/tools/MeshToVolume.h>
 #include <openvdb/tree/LeafManager.h>
+
+#include "vdb_isofit/mesh.h"
+#include "vdb_isofit/mesh_io.h"
 
 #include <algorithm>
 #include <array>
@@ -26,6 +35,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <unistd.h>
 #include <vector>
@@ -34,17 +44,24 @@ namespace {
 
 const char* kUsage =
     "usage: vdb_isofit_synth CASE OUTPUT.vdb [--size N] [--noise SIGMA] [--blur SIGMA] [--seed K] [--quiet]\n"
-    "  CASE     shell | torus | vessel\n"
+    "       vdb_isofit_synth mesh OUTPUT.vdb --mesh FILE --voxel H [--scale S] [--level-set] [--band W]\n"
+    "  CASE     shell | torus | vessel | mesh\n"
+    "  --mesh   (mesh) a closed triangle mesh, .off/.ply/.obj, in its own units\n"
+    "  --scale  (mesh) multiply the mesh's coordinates by S > 0 first (default 1)\n"
+    "  --voxel  (mesh) voxel size in world units (after --scale), > 0\n"
+    "  --level-set (mesh) write the narrow-band level set (iso 0) instead of the CT-like fog volume\n"
+    "  --band   (mesh) narrow-band half width of the level set, voxels (default 3; 3..20)\n"
     "  --size N voxels per axis (default 128 for shell and torus, 256 for vessel); the object keeps its\n"
     "           world size, so --size 512 halves the voxel size\n"
     "  --noise  standard deviation of the additive noise, in density units (default 20; material is 1000)\n"
     "  --blur   standard deviation of the Gaussian blur in world units (default 1 = one voxel at the\n"
-    "           default size)\n"
+    "           default size); for mesh, in voxels (default 1)\n"
     "  --seed   seed of the noise (default 1)\n"
     "examples:\n"
     "  vdb_isofit_synth vessel vessel256.vdb\n"
     "  vdb_isofit_synth vessel vessel512.vdb --size 512\n"
-    "  vdb_isofit_synth torus torus.vdb && vdb_isofit torus.vdb -o torus.ply\n";
+    "  vdb_isofit_synth torus torus.vdb && vdb_isofit torus.vdb -o torus.ply\n"
+    "  vdb_isofit_synth mesh bunny_ls.vdb --mesh bunny00.off --voxel 0.005 --level-set\n";
 
 constexpr double kMaterial = 1000.0;
 constexpr double kIso = 500.0;
@@ -154,6 +171,72 @@ private:
     int mNr = 0, mNz = 0;
 };
 
+/// What the mesh case needs (all from the command line).
+struct MeshCase
+{
+    std::string path;      ///< the mesh file
+    double scale = 1.0;    ///< multiplies the mesh's coordinates
+    double voxel = 0.0;    ///< world units (after scale)
+    bool levelSet = false; ///< write the level set, not the fog
+    double band = 3.0;     ///< narrow-band half width, voxels
+};
+
+/// The mesh case: meshToLevelSet at the requested voxel size (cell-centred index space: voxel centres at
+/// integer index coordinates, as everywhere in OpenVDB). The fog is made from a level set of half width
+/// 4 blur sigmas (plus 2 voxels) so the blurred step is resolved, then densified over the object's box
+/// padded by that width; beyond the band the sign alone decides (material inside, air outside).
+openvdb::GridBase::Ptr make_mesh_volume(const MeshCase& mc, double blurVoxels, double noise, uint64_t seed,
+                                        double& isoOut, std::string& summary)
+{
+    const vdb_isofit::Mesh mesh = vdb_isofit::read_mesh(mc.path);
+    if (mesh.triangles.empty()) throw std::runtime_error("mesh '" + mc.path + "' has no triangles");
+    auto xform = openvdb::math::Transform::createLinearTransform(mc.voxel);
+    std::vector<openvdb::Vec3s> points;
+    points.reserve(mesh.points.size());
+    for (const auto& p : mesh.points) points.push_back(openvdb::Vec3s(p * mc.scale));
+    std::vector<openvdb::Vec3I> tris;
+    tris.reserve(mesh.triangles.size());
+    for (const auto& t : mesh.triangles) tris.emplace_back(t[0], t[1], t[2]);
+    const double halfWidth = mc.levelSet ? mc.band : std::max(3.0, 4.0 * blurVoxels + 2.0);
+    openvdb::FloatGrid::Ptr ls =
+        openvdb::tools::meshToLevelSet<openvdb::FloatGrid>(*xform, points, tris, float(halfWidth));
+    if (ls->tree().activeVoxelCount() == 0)
+        throw std::runtime_error("mesh '" + mc.path + "' gave an empty level set at voxel " +
+                                 std::to_string(mc.voxel) + "; check --voxel and --scale");
+    const openvdb::CoordBBox box = ls->evalActiveVoxelBoundingBox();
+    std::ostringstream os;
+    os << "mesh " << mc.path << " x" << mc.scale << ", voxel " << mc.voxel << ", "
+       << box.dim().x() << "x" << box.dim().y() << "x" << box.dim().z() << " voxels";
+    if (mc.levelSet) {
+        ls->setName("surface");
+        isoOut = 0.0;
+        os << ", level set half width " << halfWidth;
+        summary = os.str();
+        return ls;
+    }
+    // CT-like fog from the signed distance (world units; sigma in world units too).
+    const double sigma = blurVoxels * mc.voxel;
+    auto fog = openvdb::FloatGrid::create(0.0f);
+    fog->setTransform(xform->copy());
+    fog->tree().denseFill(box, 0.0f, true);
+    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(fog->tree());
+    leaves.foreach([&](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
+        auto acc = ls->getConstAccessor(); // per leaf: accessors are not shared between threads
+        for (auto it = leaf.beginValueOn(); it; ++it) {
+            const openvdb::Coord c = it.getCoord();
+            double v = solid_density(double(acc.getValue(c)), sigma);
+            if (noise > 0) v += noise * gaussian_noise(c, seed);
+            it.setValue(float(std::round(v)));
+        }
+    });
+    fog->setName("density");
+    fog->setGridClass(openvdb::GRID_FOG_VOLUME);
+    isoOut = kIso;
+    os << ", fog blur " << blurVoxels << " voxels, noise " << noise << " (seed " << seed << ")";
+    summary = os.str();
+    return fog;
+}
+
 using vdb_isofit::cli::UsageError;
 
 } // namespace
@@ -164,7 +247,8 @@ int main(int argc, char* argv[])
     int size = 0;
     double noise = 20.0, blur = 1.0;
     uint64_t seed = 1;
-    bool quiet = false;
+    bool quiet = false, haveBlur = false;
+    MeshCase meshCase;
     try {
         vdb_isofit::cli::Args a(argc, argv);
         while (a.next()) {
@@ -179,6 +263,20 @@ int main(int argc, char* argv[])
             } else if (a.is("--blur")) {
                 blur = a.number();
                 if (!(blur > 0)) throw UsageError("--blur needs a value > 0");
+                haveBlur = true;
+            } else if (a.is("--mesh")) {
+                meshCase.path = a.value();
+            } else if (a.is("--scale")) {
+                meshCase.scale = a.number();
+                if (!(meshCase.scale > 0)) throw UsageError("--scale needs a value > 0");
+            } else if (a.is("--voxel")) {
+                meshCase.voxel = a.number();
+                if (!(meshCase.voxel > 0)) throw UsageError("--voxel needs a value > 0");
+            } else if (a.is("--level-set")) {
+                meshCase.levelSet = true;
+            } else if (a.is("--band")) {
+                meshCase.band = a.number();
+                if (!(meshCase.band >= 3 && meshCase.band <= 20)) throw UsageError("--band needs a value in [3, 20]");
             } else if (a.is("--seed")) {
                 seed = uint64_t(a.integer(0, 2147483647));
             } else if (a.is("--quiet", "-q")) {
@@ -188,8 +286,12 @@ int main(int argc, char* argv[])
             }
         }
         if (kase.empty() || output.empty()) throw UsageError("need CASE and OUTPUT.vdb");
-        if (kase != "shell" && kase != "torus" && kase != "vessel")
-            throw UsageError("unknown case '" + kase + "' (use shell, torus or vessel)");
+        if (kase != "shell" && kase != "torus" && kase != "vessel" && kase != "mesh")
+            throw UsageError("unknown case '" + kase + "' (use shell, torus, vessel or mesh)");
+        if (kase == "mesh" && (meshCase.path.empty() || !(meshCase.voxel > 0)))
+            throw UsageError("the mesh case needs --mesh FILE and --voxel H");
+        if (kase != "mesh" && (!meshCase.path.empty() || meshCase.voxel > 0 || meshCase.levelSet))
+            throw UsageError("--mesh, --voxel and --level-set are for the mesh case only");
     } catch (const UsageError& e) {
         std::cerr << "vdb_isofit_synth: " << e.what() << "\n" << kUsage;
         return 2;
@@ -198,6 +300,23 @@ int main(int argc, char* argv[])
     std::string tmp;
     try {
         openvdb::initialize();
+        openvdb::GridBase::Ptr out_grid;
+        std::string summary;
+        if (kase == "mesh") {
+            double iso = 0.0;
+            out_grid = make_mesh_volume(meshCase, haveBlur ? blur : 1.0, noise, seed, iso, summary);
+            out_grid->insertMeta("iso_value", openvdb::FloatMetadata(float(iso)));
+            out_grid->insertMeta("synth_case", openvdb::StringMetadata(meshCase.levelSet ? "mesh_level_set" : "mesh_fog"));
+            out_grid->insertMeta("synth_mesh", openvdb::StringMetadata(
+                std::filesystem::path(meshCase.path).filename().string()));
+            out_grid->insertMeta("synth_mesh_scale", openvdb::FloatMetadata(float(meshCase.scale)));
+            if (!meshCase.levelSet) {
+                out_grid->insertMeta("synth_material", openvdb::FloatMetadata(float(kMaterial)));
+                out_grid->insertMeta("synth_blur_voxels", openvdb::FloatMetadata(float(haveBlur ? blur : 1.0)));
+                out_grid->insertMeta("synth_noise_sigma", openvdb::FloatMetadata(float(noise)));
+                out_grid->insertMeta("synth_seed", openvdb::Int64Metadata(int64_t(seed)));
+            }
+        } else {
         const double extent = kase == "vessel" ? 256.0 : 128.0; // world units of the box
         if (size == 0) size = int(extent);
         const double h = extent / size;
@@ -246,12 +365,18 @@ int main(int argc, char* argv[])
         grid->insertMeta("synth_noise_sigma", openvdb::FloatMetadata(float(noise)));
         grid->insertMeta("synth_seed", openvdb::Int64Metadata(int64_t(seed)));
         grid->insertMeta("synth_wall_world", openvdb::FloatMetadata(float(kWall)));
+        std::ostringstream os;
+        os << kase << " " << size << "^3, voxel " << h << ", blur " << blur << ", noise " << noise << " (seed "
+           << seed << "), iso " << kIso;
+        summary = os.str();
+        out_grid = grid;
+        }
 
         const std::filesystem::path out(output);
         tmp = (out.parent_path() / (".tmp." + out.filename().string() + "." + std::to_string(getpid()))).string();
         try {
             openvdb::io::File file(tmp);
-            file.write(openvdb::GridPtrVec{grid});
+            file.write(openvdb::GridPtrVec{out_grid});
             file.close();
         } catch (const std::exception& e) {
             throw std::runtime_error("cannot write '" + output + "' (" + e.what() +
@@ -262,8 +387,7 @@ int main(int argc, char* argv[])
         if (ec) throw std::runtime_error("cannot rename the temporary file to '" + output + "': " + ec.message());
         tmp.clear();
         if (!quiet)
-            std::cerr << "vdb_isofit_synth: " << kase << " " << size << "^3, voxel " << h << ", blur " << blur
-                      << ", noise " << noise << " (seed " << seed << "), iso " << kIso << " -> " << output << "\n";
+            std::cerr << "vdb_isofit_synth: " << summary << " -> " << output << "\n";
         return 0;
     } catch (const std::exception& e) {
         if (!tmp.empty()) std::remove(tmp.c_str());
