@@ -9,6 +9,11 @@
 // (positive enclosed volume), the project's convention; volumeToMesh's winding is flipped when needed.
 // Iso-value: --iso, else the grid's float metadata "iso_value", else 0 for a level set; a fog grid without
 // either is an error. The grid is read without delayed loading, so "load" seconds include the voxels.
+// --dense FILE.raw (instead of the output mesh): write the grid's values over its active bounding box padded by
+// one voxel (the background value there, so that a surface touching the box closes as volumeToMesh closes it),
+// float32 little-endian, x fastest, and FILE.raw.json with dims, origin (world position of the first value),
+// spacing and iso: the input of the primal marching-cubes reference (bench/primal_mc.py, VTK's flying edges).
+// Refused for grids whose transform is not an axis-aligned scale and translation.
 // Exit status 0; 2 usage; 1 other errors (one line on stderr).
 #include "cli_args.h"
 
@@ -26,17 +31,64 @@
 #include <iostream>
 #include <sstream>
 #include <string>
+#include <cstdio>
+#include <vector>
 
 namespace {
 
 const char* kUsage =
     "usage: mc_reference INPUT.vdb OUTPUT.{ply,obj,off} [--grid NAME] [--iso V] [--adaptivity A]\n"
     "                    [--stats FILE.json] [--quiet]\n"
+    "       mc_reference INPUT.vdb --dense FILE.raw [--grid NAME] [--iso V]\n"
     "  --adaptivity A  0 (default) = full-resolution marching cubes; (0,1] = OpenVDB's adaptive mesher\n"
     "  --iso V         default: the grid's 'iso_value' metadata, or 0 for a level set\n"
-    "  --stats FILE    JSON with seconds (load, mesh, write), vertices, triangles, iso, adaptivity\n";
+    "  --stats FILE    JSON with seconds (load, mesh, write), vertices, triangles, iso, adaptivity\n"
+    "  --dense FILE    write the padded dense block of values (float32) and FILE.json, no mesh\n";
 
 using vdb_isofit::cli::UsageError;
+
+/// The dense block for the primal reference (see the file comment).
+template <typename GridT>
+void write_dense(const GridT& grid, double iso, const std::string& path)
+{
+    const openvdb::math::Transform& xf = grid.transform();
+    const openvdb::Vec3d o = xf.indexToWorld(openvdb::Vec3d(0.0));
+    const openvdb::Vec3d sp = grid.voxelSize();
+    for (int a = 0; a < 3; ++a) {
+        openvdb::Vec3d e(0.0);
+        e[a] = 1.0;
+        const openvdb::Vec3d d = xf.indexToWorld(e) - o;
+        for (int b = 0; b < 3; ++b)
+            if (b != a && std::abs(d[b]) > 1e-9 * sp[a])
+                throw std::runtime_error("--dense needs an axis-aligned transform (scale and translation only)");
+    }
+    openvdb::CoordBBox box = grid.evalActiveVoxelBoundingBox();
+    if (box.empty()) throw std::runtime_error("--dense: the grid has no active voxels");
+    box.expand(1);
+    const openvdb::Coord dim = box.dim();
+    auto acc = grid.getConstAccessor();
+    const std::string tmp = path + ".part";
+    {
+        std::ofstream out(tmp, std::ios::binary);
+        std::vector<float> row(size_t(dim.x()));
+        for (int k = box.min().z(); k <= box.max().z(); ++k)
+            for (int j = box.min().y(); j <= box.max().y(); ++j) {
+                for (int i = box.min().x(); i <= box.max().x(); ++i)
+                    row[size_t(i - box.min().x())] = float(acc.getValue(openvdb::Coord(i, j, k)));
+                out.write(reinterpret_cast<const char*>(row.data()), std::streamsize(row.size() * sizeof(float)));
+            }
+        if (!out) throw std::runtime_error("cannot write '" + path + "'");
+    }
+    std::rename(tmp.c_str(), path.c_str());
+    const openvdb::Vec3d origin = xf.indexToWorld(box.min());
+    std::ofstream js(path + ".json");
+    js.precision(12);
+    js << "{\"dims\": [" << dim.x() << ", " << dim.y() << ", " << dim.z() << "], \"origin\": [" << origin[0]
+       << ", " << origin[1] << ", " << origin[2] << "], \"spacing\": [" << sp[0] << ", " << sp[1] << ", " << sp[2]
+       << "], \"iso\": " << iso << ", \"level_set\": "
+       << (grid.getGridClass() == openvdb::GRID_LEVEL_SET ? "true" : "false") << "}\n";
+    if (!js) throw std::runtime_error("cannot write '" + path + ".json'");
+}
 
 double seconds_since(std::chrono::steady_clock::time_point t0)
 {
@@ -47,7 +99,7 @@ double seconds_since(std::chrono::steady_clock::time_point t0)
 
 int main(int argc, char* argv[])
 {
-    std::string input, output, gridName, statsPath;
+    std::string input, output, gridName, statsPath, densePath;
     double iso = 0.0, adaptivity = 0.0;
     bool haveIso = false, quiet = false;
     try {
@@ -62,10 +114,12 @@ int main(int argc, char* argv[])
                 adaptivity = a.number();
                 if (adaptivity < 0 || adaptivity > 1) throw UsageError("--adaptivity needs a value in [0, 1]");
             } else if (a.is("--stats")) statsPath = a.value();
+            else if (a.is("--dense")) densePath = a.value();
             else if (a.is("--quiet", "-q")) quiet = true;
             else a.positional({&input, &output});
         }
-        if (input.empty() || output.empty()) throw UsageError("need INPUT.vdb and OUTPUT mesh");
+        if (input.empty() || (output.empty() == densePath.empty()))
+            throw UsageError("need INPUT.vdb and either an OUTPUT mesh or --dense FILE.raw");
     } catch (const UsageError& e) {
         std::cerr << "mc_reference: " << e.what() << "\n" << kUsage;
         return 2;
@@ -104,6 +158,12 @@ int main(int argc, char* argv[])
             else throw std::runtime_error("grid '" + gridName + "' has no iso_value metadata; give --iso V");
         }
         const double loadSeconds = seconds_since(t0);
+        if (!densePath.empty()) {
+            if (auto fg = openvdb::GridBase::grid<openvdb::FloatGrid>(base)) write_dense(*fg, iso, densePath);
+            else if (auto dg = openvdb::GridBase::grid<openvdb::DoubleGrid>(base)) write_dense(*dg, iso, densePath);
+            else throw std::runtime_error("grid '" + gridName + "' is not a float or double grid");
+            return 0;
+        }
 
         const auto t1 = std::chrono::steady_clock::now();
         std::vector<openvdb::Vec3s> points;

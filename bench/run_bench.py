@@ -7,6 +7,9 @@ One command runs every case and regenerates docs/BENCHMARKS.md:
     python3 bench/run_bench.py                # all cases (fetches the real scans with bench/fetch_data.sh)
     python3 bench/run_bench.py --smoke --check  # smallest case only, checks every metric (CTest bench-smoke)
 
+The issue-4 cases (synthetic, brain, skull) also run with 1 and 2 threads (scaling); the issue-8 cases (four
+more scans, six volumes made from meshes with `vdb_isofit_synth mesh`, every voxel size other than 1) run once.
+
 For every case it
   1. makes the input .vdb: synthetic volumes with tools/vdb_isofit_synth, real scans fetched from Debian
      packages by bench/fetch_data.sh and converted with tools/vdb_isofit_convert (cached in OUT/inputs);
@@ -19,6 +22,10 @@ For every case it
        that its triangle count is about vdb_isofit's (20% of the reference's when vdb_isofit failed);
   3. compares every output against the reference with bench/mesh_compare and collects vdb_isofit's
      --stats JSON;
+  3b. (issue 8) meshes the same samples with a primal marching cubes, VTK's vtkFlyingEdges3D
+     (bench/primal_mc.py, on the dense block `mc_reference --dense` writes), and compares OpenVDB's MC, the
+     adaptive mesher and vdb_isofit against it; needs python3-vtk9 (scripts/install_deps.sh --bench): required
+     for a full run, skipped with a note under --smoke when VTK is missing (CI), or with --no-primal;
   4. writes OUT/results.json and the report (docs/BENCHMARKS.md, or OUT/BENCHMARKS.md with --smoke), keeping
      the lead's hand-written section between the markers <!-- lead-notes:begin --> and <!-- lead-notes:end -->.
 
@@ -67,6 +74,33 @@ CASES = [
      "variants": [("vdb_isofit --coarsen-base", ["--coarsen-base"])]},
     {"name": "skull", "scan": "skull_2.9.inr", "iso": 2.9, "volume": "64^3",
      "source": "CT skull, anisotropic voxels (Debian libcgal-demo)"},
+    # Issue 8: cases the project does not tune to, every voxel size other than 1 (bench/fetch_data.sh).
+    {"name": "macaque", "scan": "inia19-t1-brain.nii.gz", "iso": None, "volume": "168x206x128", "scaling": False,
+     "source": "MRI T1, INIA19 rhesus macaque brain, voxel 0.5 mm (Debian mricron-data)"},
+    {"name": "aniso_head", "scan": "aniso_vox.nii.gz", "iso": "otsu", "volume": "58x58x24", "scaling": False,
+     "convert": ["--allow-oblique"],
+     "source": "MRI head, anisotropic 4 x 4 x 5 mm voxels, noisy background (Debian python3-dipy; oblique "
+               "rotation dropped)"},
+    {"name": "liver", "scan": "liver.inr.gz", "iso": 191.0, "volume": "438x353x165", "scaling": False,
+     "iso_rule": "midway between the labels 127 (vessels) and 255 (liver): the liver without its vessels",
+     "source": "CT label map (0 air, 127 vessels, 255 liver), voxels 0.617 x 0.617 x 1.333 (Debian libcgal-demo)"},
+    {"name": "wm_tracts", "scan": "JHU-WhiteMatter-labels-2mm.nii.gz", "iso": 0.5, "volume": "91x109x91",
+     "scaling": False, "iso_rule": "0.5: any label (labels are integers 1..48, background 0)",
+     "source": "label map of 48 white-matter tracts, 2 mm: thin features, narrow gaps, many handles "
+               "(Debian mricron-data JHU atlas)"},
+    {"name": "bunny_ls", "mesh": ("bunny00.off", 1.0, 0.005, True), "volume": "205x203x161 (band)",
+     "scaling": False, "source": "level set (meshToLevelSet, half width 3) of CGAL's bunny00.off, voxel 0.005: "
+                                 "narrow gap between the ears"},
+    {"name": "bunny_fog", "mesh": ("bunny00.off", 1.0, 0.005, False), "volume": "211x209x167", "scaling": False,
+     "source": "CT-like fog (blur 1 voxel, noise 2%) of the same bunny, voxel 0.005"},
+    {"name": "armadillo_ls", "mesh": ("armadillo.off", 5.0, 3.7, True), "volume": "177x211x161 (band)",
+     "scaling": False, "source": "level set of CGAL's armadillo.off scaled x5, voxel 3.7: fingers, ears, claws"},
+    {"name": "armadillo_fog", "mesh": ("armadillo.off", 5.0, 3.7, False), "volume": "183x217x167",
+     "scaling": False, "source": "CT-like fog of the same armadillo, voxel 3.7"},
+    {"name": "hand_ls", "mesh": ("hand.off", 1.0, 0.005, True), "volume": "181x165x205 (band)", "scaling": False,
+     "source": "level set of CGAL's hand.off, voxel 0.005: fingers with narrow gaps"},
+    {"name": "femur_fog", "mesh": ("femur.off", 1.0, 0.004, False), "volume": "111x97x261", "scaling": False,
+     "source": "CT-like fog of CGAL's femur.off, voxel 0.004: a long thin shaft"},
 ]
 SMOKE_CASE = "torus"
 
@@ -241,6 +275,65 @@ def iso_rule_from_nifti(path):
     return bg + 0.5 * (p1 - bg), {"background": bg, "p1_above_background": p1}
 
 
+def nifti_values(path):
+    """The voxel values of a NIfTI-1 file (scaled by scl_slope/scl_inter when set), as a list."""
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(path, "rb") as f:
+        data = f.read()
+    endian = "<" if struct.unpack("<i", data[:4])[0] == 348 else ">"
+    dims = struct.unpack(endian + "8h", data[40:56])
+    datatype = struct.unpack(endian + "h", data[70:72])[0]
+    vox_offset = int(struct.unpack(endian + "f", data[108:112])[0])
+    slope, inter = struct.unpack(endian + "2f", data[112:120])
+    if datatype not in NIFTI_TYPES:
+        raise RuntimeError("unsupported NIfTI datatype %d for the iso rule" % datatype)
+    import array
+    n = dims[1] * max(dims[2], 1) * max(dims[3], 1)
+    arr = array.array(NIFTI_TYPES[datatype])
+    arr.frombytes(data[vox_offset:vox_offset + n * arr.itemsize])
+    if endian != ("<" if sys.byteorder == "little" else ">"):
+        arr.byteswap()
+    if slope not in (0.0, 1.0) and math.isfinite(slope):
+        return [v * slope + inter for v in arr]
+    return list(arr)
+
+
+def otsu_from_nifti(path, bins=256):
+    """Otsu's threshold (the split of the histogram that maximises the between-class variance), at the upper
+    edge of the last bin of the lower class; for a scan whose background is noise, not a constant."""
+    values = nifti_values(path)
+    lo, hi = min(values), max(values)
+    width = (hi - lo) / bins if hi > lo else 1.0
+    hist = [0] * bins
+    for v in values:
+        hist[min(bins - 1, int((v - lo) / width))] += 1
+    total, sum_all = len(values), sum(i * h for i, h in enumerate(hist))
+    w0 = s0 = 0
+    best, best_t = -1.0, 0
+    for t in range(bins):
+        w0 += hist[t]
+        s0 += t * hist[t]
+        if w0 == 0 or w0 == total:
+            continue
+        m0, m1 = s0 / w0, (sum_all - s0) / (total - w0)
+        between = w0 * (total - w0) * (m0 - m1) ** 2
+        if between > best:
+            best, best_t = between, t
+    return lo + (best_t + 1) * width, {"bins": bins, "max": hi}
+
+
+def find_vtk_python():
+    """A Python interpreter that has VTK (python3-vtk9 installs into Debian's /usr/bin/python3, which may not be
+    the one running this script). Returns (path, None) or (None, why)."""
+    for py in [sys.executable, "/usr/bin/python3"]:
+        if py and os.access(py, os.X_OK) and subprocess.call(
+                [py, "-c", "import vtkmodules.vtkFiltersCore"], stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL) == 0:
+            return py, None
+    return None, ("VTK's Python bindings are not installed (Debian python3-vtk9: "
+                  "bash scripts/install_deps.sh --bench)")
+
+
 # ------------------------------------------------------------------------------------------ the run
 class Bench:
     def __init__(self, args):
@@ -255,6 +348,7 @@ class Bench:
             "compare": os.path.join(self.build, "bench", "mesh_compare"),
         }
         self.fatal = []
+        self.primal_python, self.primal_missing = (None, "--no-primal given") if args.no_primal else find_vtk_python()
 
     def require_tools(self):
         missing = [p for k, p in self.bin.items() if k != "vdb_isofit" and not os.access(p, os.X_OK)]
@@ -281,26 +375,46 @@ class Bench:
             info["iso_rule"] = "fixed by the case (material 1000, air 0)"
             return info
         data_dir = os.path.join(HERE, "data")
-        scan = os.path.join(data_dir, case["scan"])
+        scan = os.path.join(data_dir, case["scan"] if "scan" in case else case["mesh"][0])
         if not os.path.exists(scan):
             if self.args.no_fetch:
                 raise RuntimeError(scan + " is missing and --no-fetch was given; run bench/fetch_data.sh")
             rc = subprocess.call(["bash", os.path.join(HERE, "fetch_data.sh")])
             if rc != 0 or not os.path.exists(scan):
                 raise RuntimeError("bench/fetch_data.sh could not fetch " + case["scan"])
+        if "mesh" in case:
+            mesh, scale, voxel, level_set = case["mesh"]
+            cmd = ["mesh", "--mesh", scan, "--scale", repr(scale), "--voxel", repr(voxel)]
+            cmd += ["--level-set"] if level_set else []
+            key = input_key(cmd, [scan, os.path.join(ROOT, "tools", "vdb_isofit_synth.cpp")])
+            if not fresh(vdb, key):
+                rc, _, err = run_plain([self.bin["synth"]] + cmd + [vdb, "--quiet"])
+                if rc != 0:
+                    raise RuntimeError("vdb_isofit_synth mesh failed: " + err.strip())
+                mark_fresh(vdb, key)
+            info["iso"] = 0.0 if level_set else 500.0
+            info["iso_rule"] = ("0: the level set's zero crossing" if level_set else
+                                "fixed by the case (material 1000, air 0)")
+            return info
         if case["iso"] is None:
             iso, detail = iso_rule_from_nifti(scan)
             info["iso"] = iso
             info["iso_rule"] = ("bg + (P1 - bg)/2 = %g (bg = %g, P1 = %g = 1st percentile of voxels above bg)"
                                 % (iso, detail["background"], detail["p1_above_background"]))
+        elif case["iso"] == "otsu":
+            iso, detail = otsu_from_nifti(scan)
+            info["iso"] = iso
+            info["iso_rule"] = ("Otsu's threshold of the histogram (%d bins over [0, %g]) = %g"
+                                % (detail["bins"], detail["max"], iso))
         else:
             info["iso"] = case["iso"]
-            info["iso_rule"] = "given with the data (file name skull_2.9)"
-        key = input_key([case["scan"], repr(info["iso"])],
+            info["iso_rule"] = case.get("iso_rule", "given with the data (file name skull_2.9)")
+        key = input_key([case["scan"], repr(info["iso"])] + case.get("convert", []),
                         [scan] + [os.path.join(ROOT, p) for p in ("tools/vdb_isofit_convert.cpp",
                                                                   "src/vdb_isofit/scan_io.cpp")])
         if not fresh(vdb, key):
-            rc, _, err = run_plain([self.bin["convert"], scan, vdb, "--iso", repr(info["iso"])])
+            rc, _, err = run_plain([self.bin["convert"], scan, vdb, "--iso", repr(info["iso"])] +
+                                   case.get("convert", []))
             if rc != 0:
                 raise RuntimeError("vdb_isofit_convert failed: " + err.strip())
             mark_fresh(vdb, key)
@@ -340,7 +454,10 @@ class Bench:
 
         # vdb_isofit: defaults, then 1 and 2 threads.
         fit_tris = None
-        for tag, extra in (("fit", []), ("fit_t1", ["--threads", "1"]), ("fit_t2", ["--threads", "2"])):
+        fit_runs = [("fit", [])]
+        if case.get("scaling", True):  # the issue-4 cases; the issue-8 ones run once (time of the full run)
+            fit_runs += [("fit_t1", ["--threads", "1"]), ("fit_t2", ["--threads", "2"])]
+        for tag, extra in fit_runs:
             ply = os.path.join(cdir, tag + ".ply")
             sjs = os.path.join(cdir, tag + ".stats.json")
             for stale in (ply, sjs):
@@ -410,12 +527,55 @@ class Bench:
                 self.fatal.append(name + ": mesh_compare on the adaptive mesh failed")
         else:
             self.fatal.append(name + ": adaptive mesher failed")
+        self.primal_compare(res, vdb, isoarg, cdir, logs, ref_ply, voxel)
         # The reference's own metrics come with every comparison ("reference" block).
         src = res["compare"].get("fit") or res["compare"].get("adaptive")
         res["reference_metrics"] = src["reference"] if src else None
         if not res["reference_metrics"]:
             self.fatal.append(name + ": no metrics of the reference")
         return res
+
+    def primal_compare(self, res, vdb, isoarg, cdir, logs, ref_ply, voxel):
+        """The primal reference (VTK's flying edges on the same samples, vertices on voxel edges) and the
+        two-sided error of OpenVDB's MC, the adaptive mesher and vdb_isofit against it (issue 8)."""
+        name = res["name"]
+        res["primal"] = {"compare": {}}
+        if not self.primal_python:
+            res["primal"]["skipped"] = self.primal_missing
+            if self.args.require_primal:
+                self.fatal.append(name + ": primal reference: " + self.primal_missing)
+            return
+        raw = os.path.join(cdir, "dense.raw")
+        ply = os.path.join(cdir, "primal_reference.ply")
+        sjs = os.path.join(cdir, "primal_reference.json")
+        rc, _, err = run_plain([self.bin["mc"], vdb, "--dense", raw, "--iso", isoarg])
+        pr = None
+        if rc == 0:
+            pr = run_timed([self.primal_python, os.path.join(HERE, "primal_mc.py"), raw, ply, "--stats", sjs],
+                           logs, "primal")
+            pr["stats"] = load_json(sjs)
+        for f in (raw, raw + ".json"):
+            if os.path.exists(f):
+                os.remove(f)
+        if rc != 0 or not pr or not pr["ok"]:
+            msg = err.strip() if rc != 0 else "; ".join(pr["stderr_tail"])
+            res["failures"].append({"what": "primal reference", "message": msg})
+            self.fatal.append(name + ": primal reference failed: " + msg)
+            return
+        res["primal"]["run"] = pr
+        meshes = [("mc", ref_ply), ("adaptive", get(res, "runs", "adaptive", "output")),
+                  ("fit", get(res, "runs", "fit", "output") if get(res, "runs", "fit", "ok") else None)]
+        for tag, mesh in meshes:
+            if not mesh or not os.path.exists(mesh):
+                continue
+            js = os.path.join(cdir, "primal_compare_%s.json" % tag)
+            rc, _, _ = run_plain([self.bin["compare"], mesh, ply, "--voxel", repr(voxel), "--json", js])
+            cmp_ = load_json(js) if rc == 0 else None
+            res["primal"]["compare"][tag] = cmp_
+            if cmp_ is None:
+                self.fatal.append(name + ": mesh_compare against the primal reference failed (%s)" % tag)
+        src = next((c for c in res["primal"]["compare"].values() if c), None)
+        res["primal"]["reference_metrics"] = src["reference"] if src else None
 
     def search_adaptivity(self, vdb, isoarg, cdir, logs, target):
         """Bisection on adaptivity in [0, 1] towards `target` triangles (count falls as adaptivity grows)."""
@@ -523,6 +683,138 @@ def mark(ok):
     return "—" if ok is None else ("yes" if ok else "**no**")
 
 
+def fit_path(stats):
+    """The path a vdb_isofit run took, from its --stats."""
+    if not stats:
+        return "—"
+    p = stats.get("path")
+    if isinstance(p, dict):
+        p = p.get("name") or p.get("path")
+    if p:
+        return str(p)
+    lv = stats.get("levels")
+    return "—" if lv is None else ("hierarchy" if lv > 1 else "one level")
+
+
+def path_reason(stats):
+    if not stats:
+        return "—"
+    p = stats.get("path")
+    why = stats.get("path_reason") or (p.get("reason") if isinstance(p, dict) else None)
+    lr = stats.get("level_reason")
+    return "; ".join(str(x) for x in (why, lr) if x) or "—"
+
+
+def render_primal(L, results):
+    L.append("## Against the primal marching-cubes reference (issue 8)")
+    L.append("")
+    L.append("Primal reference: VTK's `vtkFlyingEdges3D` (Debian python3-vtk9, `bench/primal_mc.py`) on the same "
+             "samples (the grid's active box plus one voxel of background), every vertex on a voxel edge at the "
+             "linear interpolation of its two samples, as the paper's Table 1 compares. OpenVDB's "
+             "`volumeToMesh` is a dual mesher (vertices inside the cells), so its own distance to the primal "
+             "mesh is the floor a dual reference hides. Same two-sided measure as above.")
+    L.append("")
+    L.append("| case | primal triangles | primal components/genus (significant) | mesher | mean err vox | max vox | "
+             "mean err % | max % |")
+    L.append("|---|---|---|---|---|---|---|---|")
+    for r in results:
+        pr = r.get("primal") or {}
+        if pr.get("skipped"):
+            L.append("| %s | skipped: %s | | | | | | |" % (r["name"], pr["skipped"]))
+            continue
+        ref = pr.get("reference_metrics")
+        if not ref:
+            L.append("| %s | failed | | | | | | |" % r["name"])
+            continue
+        first = True
+        for tag, label in (("mc", "OpenVDB MC (dual, adaptivity 0)"), ("adaptive", "OpenVDB adaptive"),
+                           ("fit", "vdb_isofit")):
+            c = pr["compare"].get(tag)
+            if not c:
+                continue
+            d = c["distance"]["symmetric"]
+            L.append("| %s | %s | %s | %s | %.4f | %.3f | %.4f | %.3f |" % (
+                r["name"] if first else "", "%d" % ref["triangles"] if first else "",
+                "%d/%d (%d/%d)" % (ref["components"], ref["genus"], ref["significant_components"],
+                                   ref["significant_genus"]) if first else "",
+                label, d["mean_voxels"], d["max_voxels"], d["mean_pct_diag"], d["max_pct_diag"]))
+            first = False
+    L.append("")
+
+
+def target_cell(ok, value, goal, lower_is_better=True, spec="%.3g"):
+    """'yes V' or '**no** V (Nx the goal)' / '(short by D)' for one issue-8 target."""
+    if value is None:
+        return "—"
+    if ok:
+        return "yes " + (spec % value)
+    if lower_is_better and goal:
+        return "**no** %s (%.1fx)" % (spec % value, value / goal)
+    return "**no** %s (short by %s)" % (spec % value, spec % (goal - value))
+
+
+def render_issue8(L, results):
+    L.append("## Targets (issue 8), as measured")
+    L.append("")
+    L.append("Default settings. Error against the primal reference; topology (significant components, above 0.1% "
+             "of the area, and their genus) against OpenVDB's full-resolution MC, whose sign convention "
+             "vdb_isofit's base mesh follows; the triangle target applies where MC has ≥ 150k triangles; wall "
+             "time against OpenVDB's full-resolution mesher in the same invocation. A miss gives the value and "
+             "its ratio to the goal (or the shortfall).")
+    L.append("")
+    L.append("| case | closed, manifold, oriented | components & genus as MC | mean ≤ 0.02% (primal) | "
+             "max ≤ 1 voxel (primal) | ≤ 25% of MC's triangles | min angle mean ≥ 50° | < 1% below 30° | "
+             "valence 6 ≥ 85% | wall ≤ 3x MC | met |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        cf = get(r, "compare", "fit")
+        pc = get(r, "primal", "compare", "fit")
+        fit, mc = get(r, "runs", "fit", default={}), get(r, "runs", "mc", default={})
+        if not cf:
+            L.append("| %s | vdb_isofit failed | | | | | | | | | 0 |" % r["name"])
+            continue
+        m, ref = cf["mesh"], cf["reference"]
+        cells, met, total = [], 0, 0
+
+        def add(ok, text):
+            nonlocal met, total
+            cells.append(text)
+            if ok is not None:
+                total += 1
+                met += 1 if ok else 0
+        ok = bool(m["closed"] and m["manifold"] and m.get("oriented", True) and m.get("volume", 1) > 0)
+        add(ok, "yes" if ok else "**no** (closed %s, manifold %s, oriented %s)" % (
+            fmt(m["closed"]), fmt(m["manifold"]), fmt(m.get("oriented"))))
+        ok = (m["significant_components"] == ref["significant_components"]
+              and m["significant_genus"] == ref["significant_genus"])
+        add(ok, "%s %d/%d vs %d/%d" % ("yes" if ok else "**no**", m["significant_components"],
+                                        m["significant_genus"], ref["significant_components"],
+                                        ref["significant_genus"]))
+        if pc:
+            d = pc["distance"]["symmetric"]
+            add(d["mean_pct_diag"] <= 0.02, target_cell(d["mean_pct_diag"] <= 0.02, d["mean_pct_diag"], 0.02,
+                                                        spec="%.4f%%"))
+            add(d["max_voxels"] <= 1.0, target_cell(d["max_voxels"] <= 1.0, d["max_voxels"], 1.0, spec="%.2f"))
+        else:
+            add(None, "— (no primal)")
+            add(None, "— (no primal)")
+        tr = m["triangles"] / float(ref["triangles"])
+        if ref["triangles"] >= 150000:
+            add(tr <= 0.25, target_cell(tr <= 0.25, 100 * tr, 25.0, spec="%.1f%%"))
+        else:
+            add(None, "n/a (MC %dk) %.1f%%" % (ref["triangles"] // 1000, 100 * tr))
+        add(m["min_angle_mean_deg"] >= 50, target_cell(m["min_angle_mean_deg"] >= 50, m["min_angle_mean_deg"], 50,
+                                                       lower_is_better=False, spec="%.1f°"))
+        b30 = 100 * m["min_angle_below_30"]
+        add(b30 < 1.0, target_cell(b30 < 1.0, b30, 1.0, spec="%.2f%%"))
+        v6 = 100 * m["valence6"]
+        add(v6 >= 85, target_cell(v6 >= 85, v6, 85, lower_is_better=False, spec="%.1f%%"))
+        wr = fit["wall_s"] / mc["wall_s"] if fit.get("wall_s") and mc.get("wall_s") else None
+        add(wr is not None and wr <= 3.0, target_cell(wr is not None and wr <= 3.0, wr, 3.0, spec="%.2fx"))
+        L.append("| %s | %s | %d/%d |" % (r["name"], " | ".join(cells), met, total))
+    L.append("")
+
+
 def render(results, machine, command, lead_notes):
     L = []
     now = datetime.datetime.utcnow().strftime("%Y-%m-%d %H:%M UTC")
@@ -542,6 +834,7 @@ def render(results, machine, command, lead_notes):
     L.append("## Command")
     L.append("")
     L.append("```")
+    L.append("bash scripts/install_deps.sh --bench   # VTK for the primal reference")
     L.append("cmake -S . -B build -DCMAKE_BUILD_TYPE=Release && cmake --build build -j2")
     L.append(command)
     L.append("```")
@@ -563,16 +856,17 @@ def render(results, machine, command, lead_notes):
     L.append("")
     L.append("## Table 1 (vdb_isofit, default settings)")
     L.append("")
-    L.append("| name | volume | levels | base triangles | final triangles | MC triangles | error % | seconds | "
-             "peak MB | MC seconds | MC peak MB |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("| name | volume | path | levels | failed projections | base triangles | final triangles | "
+             "MC triangles | error % | seconds | peak MB | MC seconds | MC peak MB |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         fit = get(r, "runs", "fit", default={})
         st = fit.get("stats") if fit.get("ok") else None
         cmpf = get(r, "compare", "fit")
         mc = get(r, "runs", "mc", default={})
-        L.append("| %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
-            r["name"], r["volume"], fmt(get(st, "levels"), "%d"),
+        L.append("| %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
+            r["name"], r["volume"], fit_path(st), fmt(get(st, "levels"), "%d"),
+            fmt(get(st, "projection_failures"), "%d"),
             fmt(get(st, "base_mesh", "triangles"), "%d"), fmt(get(cmpf, "mesh", "triangles"), "%d"),
             fmt(get(mc, "stats", "triangles"), "%d"),
             fmt(get(cmpf, "distance", "symmetric", "mean_pct_diag"), "%.4f"),
@@ -580,6 +874,15 @@ def render(results, machine, command, lead_notes):
             fmt(fit.get("peak_mb") if fit.get("ok") else None, "%.0f"),
             fmt(mc.get("wall_s"), "%.2f"), fmt(mc.get("peak_mb"), "%.0f")))
     L.append("")
+    reasons = [(r["name"], fit_path(get(r, "runs", "fit", "stats")), path_reason(get(r, "runs", "fit", "stats")))
+               for r in results if get(r, "runs", "fit", "ok")]
+    if reasons:
+        L.append("Path each case took and why (from --stats: `path`/`path_reason` where the build reports them, "
+                 "else `level_reason`):")
+        L.append("")
+        for n, pth, why in reasons:
+            L.append("- %s: %s: %s" % (n, pth, why))
+        L.append("")
     L.append("## Comparison against the full-resolution reference")
     L.append("")
     L.append("Distances in voxels of the input (smallest spacing) and in % of the reference's bounding-box "
@@ -630,7 +933,7 @@ def render(results, machine, command, lead_notes):
                                                     ", ".join("%.4g: %s" % (s["adaptivity"], s["triangles"])
                                                               for s in ad["search"])))
     L.append("")
-    L.append("## Targets (issue 4), as measured")
+    L.append("## Targets (issue 4, synthetic-era goals), as measured against OpenVDB's MC")
     L.append("")
     L.append("| case | mean err ≤ 0.02% | max ≤ 1 voxel | triangles ≤ 20% of MC | min angle mean ≥ 50° | "
              "< 1% below 30° | valence 6 ≥ 90% | components & genus as MC | wall ≤ 1.0x MC | peak ≤ 1.5x MC |")
@@ -642,7 +945,7 @@ def render(results, machine, command, lead_notes):
             L.append("| %s | vdb_isofit failed | | | | | | | | |" % r["name"])
             continue
         d, m, ref = cf["distance"]["symmetric"], cf["mesh"], cf["reference"]
-        synthetic = "scan" not in next(c for c in CASES if c["name"] == r["name"])
+        synthetic = "topology" in next(c for c in CASES if c["name"] == r["name"])
         if synthetic:
             topo_ok = m["components"] == ref["components"] and m["genus"] == ref["genus"]
         else:
@@ -665,6 +968,8 @@ def render(results, machine, command, lead_notes):
     L.append("Components/genus: exact counts on the synthetic cases; on the scans, those of components above "
              "0.1% of the surface area.")
     L.append("")
+    render_primal(L, results)
+    render_issue8(L, results)
     L.append("## Scaling")
     L.append("")
     L.append("| case | wall 1 thread s | wall 2 threads s | speed-up (≥ 1.7) | same mesh for 1 and 2 threads | "
@@ -672,6 +977,8 @@ def render(results, machine, command, lead_notes):
     L.append("|---|---|---|---|---|---|")
     for r in results:
         t1, t2 = get(r, "runs", "fit_t1", default={}), get(r, "runs", "fit_t2", default={})
+        if not t1:
+            continue
         sp = t1["wall_s"] / t2["wall_s"] if t1.get("ok") and t2.get("ok") and t2.get("wall_s") else None
         L.append("| %s | %s | %s | %s | %s | %s |" % (
             r["name"], fmt(t1.get("wall_s") if t1.get("ok") else None, "%.2f"),
@@ -776,7 +1083,14 @@ def check(results):
             problems.append(n + ": adaptive mesher distance is not a positive finite number")
         if not ad or ad.get("wall_s") is None or ad.get("peak_mb") is None:
             problems.append(n + ": adaptive mesher wall/peak missing")
-        for tag in ("fit", "fit_t1", "fit_t2"):
+        scaling = next(c for c in CASES if c["name"] == n).get("scaling", True)
+        pr = r.get("primal") or {}
+        if not pr.get("skipped"):
+            for tag in ("mc", "adaptive"):
+                c = get(pr, "compare", tag)
+                if not c or any(k not in c["distance"]["symmetric"] for k in DIST_KEYS):
+                    problems.append(n + ": comparison against the primal reference missing (%s)" % tag)
+        for tag in ("fit", "fit_t1", "fit_t2") if scaling else ("fit",):
             fr = get(r, "runs", tag)
             if fr is None:
                 problems.append(n + ": " + tag + " was not run")
@@ -803,8 +1117,21 @@ def synth_check(args):
     out = os.path.join(bench.out, "synth_check")
     os.makedirs(out, exist_ok=True)
     failures = 0
-    for name, cmd, want in (("shell", ["shell"], (2, 0)), ("torus", ["torus"], (1, 1)),
-                            ("vessel128", ["vessel", "--size", "128"], (1, 0))):
+    # A closed octahedron |x|+|y|+|z| <= 0.5 (volume 1/6) for the mesh case, at voxel 0.01 and scaled x370 at
+    # voxel 3.7 (the same 100 voxels across): level set and fog.
+    octa = os.path.join(out, "octahedron.off")
+    with open(octa, "w") as f:
+        f.write("OFF\n6 8 0\n0.5 0 0\n-0.5 0 0\n0 0.5 0\n0 -0.5 0\n0 0 0.5\n0 0 -0.5\n")
+        for a, b, c in ((0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4), (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)):
+            f.write("3 %d %d %d\n" % (a, b, c))
+    mesh_cases = []
+    for scale, voxel in ((1.0, 0.01), (370.0, 3.7)):
+        for ls in (True, False):
+            mesh_cases.append(("octahedron_%s_%g" % ("ls" if ls else "fog", voxel),
+                               ["mesh", "--mesh", octa, "--scale", repr(scale), "--voxel", repr(voxel)]
+                               + (["--level-set"] if ls else []), (1, 0), scale ** 3 / 6.0))
+    for name, cmd, want, volume in [("shell", ["shell"], (2, 0), None), ("torus", ["torus"], (1, 1), None),
+                                    ("vessel128", ["vessel", "--size", "128"], (1, 0), None)] + mesh_cases:
         vdb, ply, js = (os.path.join(out, name + e) for e in (".vdb", ".ply", ".json"))
         steps = [[bench.bin["synth"]] + cmd + [vdb, "--quiet"], [bench.bin["mc"], vdb, ply, "--quiet"],
                  [bench.bin["compare"], ply, ply, "--max-subdivision", "1", "--json", js]]
@@ -815,8 +1142,13 @@ def synth_check(args):
         m = load_json(js)["reference"]
         got = (m["components"], m["genus"])
         ok = got == want and m["closed"] and m["manifold"] and m["oriented"] and m["volume"] > 0
-        log("synth-check %s: components %d genus %d closed %s manifold %s volume %.4g: %s"
-            % (name, got[0], got[1], m["closed"], m["manifold"], m["volume"], "ok" if ok else "WRONG"))
+        # The mesh case keeps the mesh's size: MC's enclosed volume within 2% of the octahedron's (its edges and
+        # corners are rounded by at most a voxel, ~1% of the volume at 100 voxels across).
+        if volume is not None:
+            ok = ok and abs(m["volume"] / volume - 1.0) < 0.02
+        log("synth-check %s: components %d genus %d closed %s manifold %s volume %.4g%s: %s"
+            % (name, got[0], got[1], m["closed"], m["manifold"], m["volume"],
+               "" if volume is None else " (exact %.4g)" % volume, "ok" if ok else "WRONG"))
         failures += 0 if ok else 1
     sys.exit(1 if failures else 0)
 
@@ -834,6 +1166,10 @@ def main():
     ap.add_argument("--no-fetch", action="store_true", help="do not run bench/fetch_data.sh")
     ap.add_argument("--adaptive-steps", type=int, default=5, help="bisection steps of the adaptivity search")
     ap.add_argument("--timeout", type=int, default=TIMEOUT_S, help="seconds before a tool run is killed")
+    ap.add_argument("--no-primal", action="store_true", help="skip the primal (VTK) marching-cubes reference")
+    ap.add_argument("--require-primal", action="store_true",
+                    help="a missing VTK or a failed primal reference is fatal (default for a full run, not "
+                         "for --smoke, which CI runs without VTK)")
     ap.add_argument("--synth-check", action="store_true",
                     help="only check that each synthetic volume has its intended topology (CTest)")
     args = ap.parse_args()
@@ -845,6 +1181,8 @@ def main():
     if args.out is None:
         args.out = os.path.join(HERE, "out", "smoke" if args.smoke else "")
     names = [c["name"] for c in CASES]
+    if not args.smoke and not args.no_primal:
+        args.require_primal = True
     if args.smoke:
         wanted = [SMOKE_CASE]
     elif args.cases:

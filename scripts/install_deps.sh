@@ -2,8 +2,17 @@
 # Install every Debian 12 package vdb_isofit needs to build, test and benchmark. Idempotent: packages
 # already present are skipped, and apt-get runs only when something is missing. The list is checked
 # on a bare Debian 12 (debootstrap minbase) root: FindOpenVDB.cmake also needs Boost iostreams and zlib headers.
+#   --bench  also the full benchmark's primal marching-cubes reference: python3-vtk9 (VTK's flying edges; 45
+#            packages with Qt5 and Open MPI, ~200 MB installed), which CI does not need: bench-smoke skips the
+#            primal reference when VTK is missing, `python3 bench/run_bench.py` (a full run) requires it.
 set -euo pipefail
 PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3)
+if [ "${1:-}" = "--bench" ]; then
+  PKGS+=(python3-vtk9)
+elif [ -n "${1:-}" ]; then
+  echo "install_deps: unknown option '$1' (use --bench to add the benchmark's VTK reference)" >&2
+  exit 2
+fi
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
