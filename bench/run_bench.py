@@ -226,55 +226,6 @@ def mark_fresh(target, key):
 NIFTI_TYPES = {2: "B", 4: "h", 8: "i", 16: "f", 64: "d", 256: "b", 512: "H", 768: "I", 1024: "q", 1280: "Q"}
 
 
-def iso_rule_from_nifti(path):
-    """bg + (P1 - bg)/2 with bg the minimum and P1 the 1st percentile of the voxels above bg (see module doc)."""
-    opener = gzip.open if path.endswith(".gz") else open
-    with opener(path, "rb") as f:
-        data = f.read()
-    endian = "<" if struct.unpack("<i", data[:4])[0] == 348 else ">"
-    if struct.unpack(endian + "i", data[:4])[0] != 348:
-        raise RuntimeError(path + " is not a NIfTI-1 file")
-    dims = struct.unpack(endian + "8h", data[40:56])
-    datatype = struct.unpack(endian + "h", data[70:72])[0]
-    vox_offset = int(struct.unpack(endian + "f", data[108:112])[0])
-    slope, inter = struct.unpack(endian + "2f", data[112:120])
-    if datatype not in NIFTI_TYPES:
-        raise RuntimeError("unsupported NIfTI datatype %d for the iso rule" % datatype)
-    n = dims[1] * max(dims[2], 1) * max(dims[3], 1)
-    code = NIFTI_TYPES[datatype]
-    size = struct.calcsize(code)
-    raw = data[vox_offset:vox_offset + n * size]
-    if code == "B":  # fast path: a histogram of bytes
-        hist = [0] * 256
-        for v in range(256):
-            hist[v] = raw.count(bytes([v]))
-        values = None
-    else:
-        import array
-        arr = array.array(code)
-        arr.frombytes(raw)
-        if endian != ("<" if sys.byteorder == "little" else ">"):
-            arr.byteswap()
-        values = sorted(arr)
-    if values is None:
-        bg = next(v for v in range(256) if hist[v] > 0)
-        above = sum(hist[bg + 1:])
-        target = 0.01 * above
-        cum, p1 = 0, bg
-        for v in range(bg + 1, 256):
-            cum += hist[v]
-            if cum >= target:
-                p1 = v
-                break
-    else:
-        bg = values[0]
-        above = [v for v in values if v > bg]
-        p1 = above[int(0.01 * (len(above) - 1))] if above else bg
-    if slope not in (0.0,) and math.isfinite(slope):
-        bg, p1 = bg * slope + inter, p1 * slope + inter
-    return bg + 0.5 * (p1 - bg), {"background": bg, "p1_above_background": p1}
-
-
 def nifti_values(path):
     """The voxel values of a NIfTI-1 file (scaled by scl_slope/scl_inter when set), as a list."""
     opener = gzip.open if path.endswith(".gz") else open
@@ -293,9 +244,18 @@ def nifti_values(path):
     arr.frombytes(data[vox_offset:vox_offset + n * arr.itemsize])
     if endian != ("<" if sys.byteorder == "little" else ">"):
         arr.byteswap()
-    if slope not in (0.0, 1.0) and math.isfinite(slope):
+    if slope != 0.0 and math.isfinite(slope) and (slope != 1.0 or inter != 0.0):
         return [v * slope + inter for v in arr]
     return list(arr)
+
+
+def iso_rule_from_nifti(path):
+    """bg + (P1 - bg)/2 with bg the minimum and P1 the 1st percentile of the voxels above bg (see module doc)."""
+    values = nifti_values(path)
+    bg = min(values)
+    above = sorted(v for v in values if v > bg)
+    p1 = above[int(0.01 * (len(above) - 1))] if above else bg
+    return bg + 0.5 * (p1 - bg), {"background": bg, "p1_above_background": p1}
 
 
 def otsu_from_nifti(path, bins=256):
