@@ -152,3 +152,46 @@ TEST_CASE("CLI: every bad input gives one stderr line, exit 1 and no output file
     CHECK(r.err.find("does not exist") != std::string::npos);
     CHECK(!fs::exists(bad));
 }
+
+TEST_CASE("CLI: iso_value metadata of every scalar type, with -o and --write-pyramid", "[cli][vdb_io]")
+{
+    const std::vector<std::pair<std::string, openvdb::Metadata::Ptr>> types = {
+        {"float", openvdb::FloatMetadata(500.0f).copy()},
+        {"double", openvdb::DoubleMetadata(500.0).copy()},  // as pyopenvdb and Houdini write it
+        {"int32", openvdb::Int32Metadata(500).copy()},
+        {"int64", openvdb::Int64Metadata(500).copy()},
+    };
+    for (const auto& [type, meta] : types) {
+        CAPTURE(type);
+        auto fog = make_fog_grid(standard_shape(ShapeKind::Sphere, 32), 1.0);
+        fog->insertMeta("iso_value", *meta);
+        fog->insertMeta("level", openvdb::StringMetadata("a key vdb_isofit also writes"));
+        fog->insertMeta("scanner", openvdb::StringMetadata("CT-3000"));
+        const std::string in = temp_path("cli_meta_" + type + ".vdb");
+        {
+            openvdb::io::File f(in);
+            f.write({fog});
+            f.close();
+        }
+        const std::string mesh = temp_path("cli_meta_" + type + ".ply");
+        const std::string pyr = temp_path("cli_meta_pyramid_" + type + ".vdb");
+        fs::remove(mesh);
+        fs::remove(pyr);
+        // No --iso: the metadata gives it.
+        const CliResult r = run_cli(q(in) + " --levels 2 -o " + q(mesh) + " --write-pyramid " + q(pyr));
+        CHECK(r.status == 0);
+        CHECK(r.err.find("vdb_isofit: error") == std::string::npos);
+        CHECK(r.err.find("internal error") == std::string::npos);
+        CHECK(r.err.find("iso_value metadata, 500") != std::string::npos);
+        CHECK(fs::exists(mesh));
+        REQUIRE(fs::exists(pyr));
+        openvdb::io::File f(pyr);
+        f.open();
+        auto d = f.readGrid("density");
+        f.close();
+        REQUIRE(d);
+        CHECK(d->metaValue<float>("iso_value") == Approx(500.0));
+        CHECK(d->metaValue<int32_t>("level") == 0);
+        CHECK(d->metaValue<std::string>("scanner") == "CT-3000");
+    }
+}

@@ -24,11 +24,32 @@ namespace {
 
 void add_meta(openvdb::GridBase& g, const Volume& volume, int level, double iso)
 {
+    // Level 0 carries the input's metadata, whose keys may already exist with another type (pyopenvdb
+    // and Houdini write iso_value as a double): MetaMap::insertMeta refuses to change a key's type, so
+    // our keys are removed first. The input's other metadata is written back as it came.
+    for (const char* key : {"iso_value", "level", "voxel_size", "source_grid", "vdb_isofit_version"})
+        g.removeMeta(key);
     g.insertMeta("iso_value", openvdb::FloatMetadata(float(iso)));
     g.insertMeta("level", openvdb::Int32Metadata(level));
     g.insertMeta("voxel_size", openvdb::DoubleMetadata(g.voxelSize()[0]));
     g.insertMeta("source_grid", openvdb::StringMetadata(volume.gridName));
     g.insertMeta("vdb_isofit_version", openvdb::StringMetadata(VDB_ISOFIT_VERSION));
+}
+
+/// The grid names of level l (see vdb_io.h): level 0 takes the names Blender and Houdini look for, so the
+/// file renders as it opens (Blender's default volume material reads `density`, Houdini shows an SDF
+/// called `surface`); the coarser levels keep their level suffixes.
+std::string value_grid_name(const Volume& volume, size_t l)
+{
+    if (l > 0) return "density_l" + std::to_string(l);
+    return volume.kind == VolumeKind::LevelSet ? "surface" : "density";
+}
+
+std::string distance_grid_name(const Volume& volume, size_t l)
+{
+    // A level-set input's value grid already holds the name `surface` at level 0.
+    if (l == 0 && volume.kind != VolumeKind::LevelSet) return "surface";
+    return "distance_l" + std::to_string(l);
 }
 
 } // namespace
@@ -75,7 +96,7 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         // Anisotropic input fitted in a cubic index space: the grids go out on the input's own transform
         // (level l: its 2^l blocks), so they overlay the input and the meshes in Houdini or Blender.
         if (volume.inputTransform) g->setTransform(level_transform(*volume.inputTransform, int(l)));
-        g->setName("density_l" + std::to_string(l));
+        g->setName(value_grid_name(volume, l));
         add_meta(*g, volume, int(l), iso);
         grids.push_back(g);
     }
@@ -90,7 +111,7 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         openvdb::FloatGrid::Ptr g = d->deepCopy();
         g->setGridClass(openvdb::GRID_LEVEL_SET);
         if (volume.inputTransform) g->setTransform(level_transform(*volume.inputTransform, int(l)));
-        g->setName("distance_l" + std::to_string(l));
+        g->setName(distance_grid_name(volume, l));
         add_meta(*g, volume, int(l), 0.0);
         grids.push_back(g);
     }

@@ -4,17 +4,20 @@
 /// field, each with its world transform and metadata, so that Houdini and Blender open the file and show
 /// the levels lined up.
 ///
-/// Grids written, for l = 0..L:
+/// Grids written, for l = 0..L (level 0 under the names Blender and Houdini look for, see below):
 /// - `density_l<l>`: f^l in the INPUT's units and convention (f = iso + s phi, see volume.h) with the
 ///   input's grid class (GRID_FOG_VOLUME / GRID_LEVEL_SET / ...), transform of level l (centred alignment,
 ///   pyramid.h). Metadata: iso_value (float), level (int), voxel_size (double, world units),
-///   source_grid (string), vdb_isofit_version (string).
+///   source_grid (string), vdb_isofit_version (string); level 0 also keeps the input grid's own metadata
+///   (of any type; a key vdb_isofit writes replaces the input's, whatever its type).
 /// - `distance_l<l>`: d^l in world units, positive outside, GRID_LEVEL_SET, background = band width, same
 ///   metadata (iso_value 0). When a level's LevelField has no distance grid (DistanceMethod::Local) the
 ///   grid written is the NewtonBand evaluation of the same local estimate on the band.
+/// Level 0's names: a fog input's value grid is `density` (Blender's default volume material renders
+/// only a grid of that name) and its distance grid `surface` (Houdini's name for an SDF); a level-set
+/// input's value grid is `surface` and its distance grid keeps `distance_l0`.
 /// The file is written to a temporary file in the same directory and renamed: a failure never leaves a
-/// partial output. Blender's default material renders only a grid named `density`; rename in Blender to
-/// view a level.
+/// partial output.
 
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/volume.h"

@@ -49,6 +49,32 @@ bool is_scalar_supported(const openvdb::GridBase& g)
     return g.isType<openvdb::FloatGrid>() || g.isType<openvdb::DoubleGrid>();
 }
 
+/// A numeric metadata value of any scalar type: pyopenvdb and Houdini write iso_value as a double,
+/// vdb_isofit_synth as a float, other tools as an int32 or int64. Empty when absent; a value of another
+/// type (string, vector) or a non-finite one is ignored with a warning rather than an error, because the
+/// iso-value can still come from --iso or the default.
+std::optional<double> scalar_metadata(const openvdb::MetaMap& meta, const std::string& key,
+                                      std::vector<std::string>& warnings)
+{
+    const openvdb::Metadata::ConstPtr m = meta[key];
+    if (!m) return std::nullopt;
+    std::optional<double> v;
+    if (auto f = openvdb::DynamicPtrCast<const openvdb::FloatMetadata>(m)) v = double(f->value());
+    else if (auto d = openvdb::DynamicPtrCast<const openvdb::DoubleMetadata>(m)) v = d->value();
+    else if (auto i = openvdb::DynamicPtrCast<const openvdb::Int32Metadata>(m)) v = double(i->value());
+    else if (auto l = openvdb::DynamicPtrCast<const openvdb::Int64Metadata>(m)) v = double(l->value());
+    if (!v) {
+        warnings.push_back("the grid's " + key + " metadata is a " + m->typeName() +
+                           ", not a number; ignored");
+        return std::nullopt;
+    }
+    if (!std::isfinite(*v)) {
+        warnings.push_back("the grid's " + key + " metadata is not finite (" + fmt(*v) + "); ignored");
+        return std::nullopt;
+    }
+    return v;
+}
+
 /// Check that the file exists and is readable before OpenVDB sees it, so the message can say which.
 void check_readable(const std::string& path)
 {
@@ -229,10 +255,7 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     const auto mm = openvdb::tools::minMax(phi->tree());
     const double bg = phi->background();
     const double lo = std::min<double>(mm.min(), bg), hi = std::max<double>(mm.max(), bg);
-    std::optional<double> metaIso;
-    if (auto m = input->getMetadata<openvdb::FloatMetadata>("iso_value")) metaIso = double(m->value());
-    else if (auto md = input->getMetadata<openvdb::DoubleMetadata>("iso_value")) metaIso = md->value();
-    if (metaIso && !std::isfinite(*metaIso)) metaIso.reset();
+    std::optional<double> metaIso = scalar_metadata(*input, "iso_value", v.warnings);
     if (options.iso) {
         v.iso = *options.iso;
     } else if (metaIso) {

@@ -9,7 +9,7 @@
 ///
 /// - Fog / density volumes (GRID_FOG_VOLUME, and GRID_UNKNOWN/GRID_STAGGERED float grids such as
 ///   converted CT or MRI scans): the material has values ABOVE the iso-value. Without an iso-value the
-///   default is the grid's float/double "iso_value" metadata if it has one (vdb_isofit_synth and
+///   default is the grid's "iso_value" metadata (float, double, int32 or int64) if it has one (vdb_isofit_synth and
 ///   --write-pyramid write it), else the midpoint of the grid's value range (active values and
 ///   background); either way with a line in Volume::warnings.
 /// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0 (or the "iso_value" metadata).
