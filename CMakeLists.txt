@@ -11,6 +11,14 @@ option(VDB_ISOFIT_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(VDB_ISOFIT_BUILD_BENCH "Build the benchmark helpers in bench/" ON)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(GNUInstallDirs)
+# Installed executables find libvdb_isofit.so next to them, relative to their own location, so an
+# installed tree runs from any prefix (and after being moved) without LD_LIBRARY_PATH. The build tree
+# keeps CMake's absolute build RPATH; `cmake --install` rewrites it to this one.
+if(NOT DEFINED CMAKE_INSTALL_RPATH AND NOT IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}")
+  file(RELATIVE_PATH VDB_ISOFIT_BIN_TO_LIB "/prefix/${CMAKE_INSTALL_BINDIR}" "/prefix/${CMAKE_INSTALL_LIBDIR}")
+  set(CMAKE_INSTALL_RPATH "$ORIGIN/${VDB_ISOFIT_BIN_TO_LIB}")
+endif()
 include(FindOpenVDBDebian)
 find_package(TBB REQUIRED)
 find_package(Threads REQUIRED)
@@ -47,7 +55,6 @@ if(VDB_ISOFIT_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeList
   add_subdirectory(bench)
 endif()
 
-include(GNUInstallDirs)
 install(TARGETS vdb_isofit EXPORT vdb_isofitTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})

@@ -1,11 +1,17 @@
-# Install the built library into a scratch prefix, configure and build the consumer against it, run it.
+# The package as users install it: `cmake --install` into a scratch prefix, then
+#  1. a downstream CMake project finds it (find_package(vdb_isofit)), builds against it and runs;
+#  2. every installed tool runs from the prefix (RPATH $ORIGIN/../lib, no LD_LIBRARY_PATH), and the
+#     installed CLI meshes a small sphere the consumer wrote;
+#  3. the prefix is moved elsewhere and the CLI still runs (nothing points back to the build tree or the
+#     first prefix).
 file(REMOVE_RECURSE ${WORK})
-execute_process(COMMAND ${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${WORK}/prefix
+set(PREFIX ${WORK}/prefix)
+execute_process(COMMAND ${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${PREFIX}
   RESULT_VARIABLE rc OUTPUT_QUIET)
 if(rc)
   message(FATAL_ERROR "cmake --install failed: ${rc}")
 endif()
-execute_process(COMMAND ${CMAKE_COMMAND} -S ${SRC} -B ${WORK}/build -DCMAKE_PREFIX_PATH=${WORK}/prefix
+execute_process(COMMAND ${CMAKE_COMMAND} -S ${SRC} -B ${WORK}/build -DCMAKE_PREFIX_PATH=${PREFIX}
   RESULT_VARIABLE rc)
 if(rc)
   message(FATAL_ERROR "configuring the consumer failed: ${rc}")
@@ -14,8 +20,37 @@ execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK}/build RESULT_VARIABLE r
 if(rc)
   message(FATAL_ERROR "building the consumer failed: ${rc}")
 endif()
-execute_process(COMMAND ${WORK}/build/consumer RESULT_VARIABLE rc OUTPUT_VARIABLE out)
+execute_process(COMMAND ${WORK}/build/consumer ${WORK}/sphere.vdb RESULT_VARIABLE rc OUTPUT_VARIABLE out)
 message(STATUS "consumer: ${out}")
-if(rc OR NOT out MATCHES "valid 1 volume 0.16666")
+if(rc OR NOT out MATCHES "valid 1 volume 0.16666" OR NOT EXISTS ${WORK}/sphere.vdb)
   message(FATAL_ERROR "consumer did not run as expected: rc=${rc} out=${out}")
 endif()
+
+# The loader must find libvdb_isofit.so through the binaries' own RPATH.
+set(ENV{LD_LIBRARY_PATH} "")
+function(run_installed what expect)
+  execute_process(COMMAND ${ARGN} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  message(STATUS "${what}: rc=${rc} ${out}")
+  if(rc OR NOT out MATCHES "${expect}")
+    message(FATAL_ERROR "${what} failed: rc=${rc}\nstdout: ${out}\nstderr: ${err}")
+  endif()
+endfunction()
+foreach(tool vdb_isofit vdb_isofit_convert vdb_isofit_synth)
+  if(NOT EXISTS ${PREFIX}/bin/${tool})
+    message(FATAL_ERROR "${tool} is not installed in ${PREFIX}/bin")
+  endif()
+endforeach()
+run_installed("installed vdb_isofit --version" "^vdb_isofit [0-9]" ${PREFIX}/bin/vdb_isofit --version)
+run_installed("installed vdb_isofit_convert --help" "usage: vdb_isofit_convert" ${PREFIX}/bin/vdb_isofit_convert --help)
+run_installed("installed vdb_isofit_synth --help" "usage: vdb_isofit_synth" ${PREFIX}/bin/vdb_isofit_synth --help)
+run_installed("installed vdb_isofit on a sphere" "" ${PREFIX}/bin/vdb_isofit ${WORK}/sphere.vdb
+  -o ${WORK}/sphere.ply --stats ${WORK}/sphere.json --quiet)
+file(READ ${WORK}/sphere.json stats)
+string(JSON tris ERROR_VARIABLE jerr GET "${stats}" output triangles)
+if(jerr OR NOT EXISTS ${WORK}/sphere.ply OR tris LESS 100)
+  message(FATAL_ERROR "the installed CLI wrote no usable mesh: triangles=${tris} ${jerr}")
+endif()
+message(STATUS "installed vdb_isofit on a sphere: ${tris} triangles")
+
+file(RENAME ${PREFIX} ${WORK}/moved)
+run_installed("moved vdb_isofit --version" "^vdb_isofit [0-9]" ${WORK}/moved/bin/vdb_isofit --version)
