@@ -5,14 +5,17 @@
 #   --bench  also the full benchmark's primal marching-cubes reference: python3-vtk9 (VTK's flying edges; 45
 #            packages with Qt5 and Open MPI, ~200 MB installed), which CI does not need: bench-smoke skips the
 #            primal reference when VTK is missing, `python3 bench/run_bench.py` (a full run) requires it.
+#   --with-blender  also Debian's Blender (3.4), for the blender-import test (skipped without it). Measured
+#                   here: 180 packages, 215 MB download, 713 MB on disk, 6 min 16 s on a busy machine.
 set -euo pipefail
 PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3)
-if [ "${1:-}" = "--bench" ]; then
-  PKGS+=(python3-vtk9)
-elif [ -n "${1:-}" ]; then
-  echo "install_deps: unknown option '$1' (use --bench to add the benchmark's VTK reference)" >&2
-  exit 2
-fi
+for arg in "$@"; do
+  case "$arg" in
+    --bench) PKGS+=(python3-vtk9) ;;
+    --with-blender) PKGS+=(blender) ;;
+    *) echo "install_deps: unknown option '$arg' (use --bench and/or --with-blender)" >&2; exit 2 ;;
+  esac
+done
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

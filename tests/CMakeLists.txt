@@ -17,3 +17,10 @@ add_test(NAME package-consumer
     -DBUILD_DIR=${CMAKE_BINARY_DIR} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}/consumer
     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/consumer -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.cmake)
 set_tests_properties(package-consumer PROPERTIES LABELS package TIMEOUT 600)
+
+# vdb_isofit's outputs (PLY and OBJ meshes, the --write-pyramid .vdb) imported in Debian's headless Blender:
+# counts, boxes and grid names as Blender sees them. Skipped (exit 77), not passed, without Blender.
+add_test(NAME blender-import
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/blender/run.sh $<TARGET_FILE_DIR:vdb_isofit_cli>
+    ${CMAKE_CURRENT_BINARY_DIR}/blender)
+set_tests_properties(blender-import PROPERTIES LABELS blender SKIP_RETURN_CODE 77 TIMEOUT 600)
