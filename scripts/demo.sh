@@ -11,18 +11,10 @@ cmake --build "$BUILD" -j"$(nproc)" --target vdb_isofit_cli vdb_isofit_synth
 mkdir -p "$OUT"
 echo "== sample volume: CT-like open vessel, 256^3 dense fog grid (material 1000, air 0, blur, 2% noise)"
 "$BUILD/tools/vdb_isofit_synth" vessel "$OUT/vessel.vdb"
-echo "== vdb_isofit"
-args=("$OUT/vessel.vdb" --iso 500 --write-pyramid "$OUT/vessel_pyramid.vdb" --stats "$OUT/vessel_stats.json")
-if ! "$BUILD/tools/vdb_isofit" "${args[@]}" -o "$OUT/vessel.ply" --base-mesh "$OUT/vessel_base.ply" 2>"$OUT/stderr.txt"; then
-  cat "$OUT/stderr.txt" >&2
-  if grep -q "not available" "$OUT/stderr.txt"; then
-    echo "== meshing is not wired into this build yet: running the volume stages only"
-    "$BUILD/tools/vdb_isofit" "${args[@]}"
-  else
-    exit 1
-  fi
-else
-  cat "$OUT/stderr.txt" >&2
-fi
+echo "== vdb_isofit (stage lines as each stage ends; also kept in $OUT/vdb_isofit.log)"
+# The CLI's progress goes to stderr unbuffered; tee shows it live and keeps a copy (pipefail, set above,
+# makes a failing run fail the script).
+"$BUILD/tools/vdb_isofit" "$OUT/vessel.vdb" --iso 500 -o "$OUT/vessel.ply" --base-mesh "$OUT/vessel_base.ply" \
+  --write-pyramid "$OUT/vessel_pyramid.vdb" --stats "$OUT/vessel_stats.json" 2>&1 | tee "$OUT/vdb_isofit.log"
 echo "== outputs"
 ls -l "$OUT"
