@@ -50,7 +50,10 @@ const char* kUsage =
     "  --write-pyramid FILE.vdb write every pyramid level and distance field (level 0: density and\n"
     "                           surface, as Blender and Houdini expect; then density_l<l>, distance_l<l>)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
-    "  --coarsen-base           when the topology guard keeps level 0 alone (scans whose handles dilation\n"
+    "  --path auto|paper|topology  coarse-to-fine route (default auto: the paper's pyramid, unless the\n"
+    "                           topology guard refused levels or its max error exceeds 1 voxel; then a base\n"
+    "                           map of the full-resolution surface, which keeps its topology)\n"
+    "  --coarsen-base           (implies --path paper unless --path is given) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
     "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
     "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
     "  --resample-anisotropic   resample non-cubic voxels to cubic (default: fit on the input's own\n"
@@ -85,6 +88,7 @@ struct CliOptions
     std::string baseMesh;               ///< --base-mesh FILE
     bool resampleAnisotropic = false;   ///< --resample-anisotropic
     bool coarsenBase = false;           ///< --coarsen-base
+    std::string path;                   ///< --path, empty = auto (paper with --coarsen-base)
     bool quiet = false;
     bool help = false;
     bool version = false;
@@ -119,6 +123,11 @@ CliOptions parse_args(int argc, char* argv[])
         else if (a.is("--base-mesh")) o.baseMesh = a.value();
         else if (a.is("--resample-anisotropic")) o.resampleAnisotropic = true;
         else if (a.is("--coarsen-base")) o.coarsenBase = true;
+        else if (a.is("--path")) {
+            o.path = a.value();
+            if (o.path != "auto" && o.path != "paper" && o.path != "topology")
+                throw UsageError("--path must be auto, paper or topology, got '" + o.path + "'");
+        }
         else if (a.is("--quiet", "-q")) o.quiet = true;
         else a.positional({&o.input});
     }
@@ -214,6 +223,9 @@ int run(const CliOptions& o)
         if (o.epsilonVoxels) eo.fit.epsilonVoxels = *o.epsilonVoxels;
         eo.fit.progress = progress;
         eo.coarsenGuardedBase = o.coarsenBase;
+        eo.path = o.path == "topology" ? FitPath::Topology
+                  : o.path == "paper" || (o.path.empty() && o.coarsenBase) ? FitPath::Paper
+                                                                           : FitPath::Auto;
         FitResult res = extract(vol, pyr, fields, eo);
         res.stats.input = o.input;
         res.stats.secondsDistance = ds.secondsTotal;

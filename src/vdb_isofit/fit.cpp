@@ -32,41 +32,6 @@ void say(const FitOptions& o, const std::string& line)
     if (o.progress) o.progress(line);
 }
 
-/// Undo the moves that turned a triangle over: every triangle whose normal now points against its normal
-/// in `before` gets its three vertices back to `before`, repeated until none is left (restoring a vertex
-/// can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
-/// deterministic. Returns the vertices restored. Used at level 0 (FitOptions::undoFlips).
-size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before)
-{
-    auto flipped = [&](const Tri& t) {
-        const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
-        const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
-        return n.dot(o) <= 0.0;
-    };
-    // Almost always nothing flipped: find out in parallel (a pure test), and pay the serial pass only
-    // when something did (serially over all triangles it cost 0.27 s of the 256^3 vessel's fit).
-    std::vector<unsigned char> any(mesh.triangles.size(), 0);
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 4096),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                          for (size_t t = r.begin(); t != r.end(); ++t) any[t] = flipped(mesh.triangles[t]);
-                      });
-    if (std::find(any.begin(), any.end(), 1) == any.end()) return 0;
-    size_t restored = 0;
-    for (int it = 0; it < 20; ++it) {
-        size_t now = 0;
-        for (const Tri& t : mesh.triangles) {
-            if (!flipped(t)) continue;
-            for (int k = 0; k < 3; ++k)
-                if (P[t[k]] != before[t[k]]) {
-                    P[t[k]] = before[t[k]];
-                    ++now;
-                }
-        }
-        restored += now;
-        if (now == 0) break;
-    }
-    return restored;
-}
 
 /// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
 /// vertices end on S^l (except the failures, which are counted).
@@ -162,33 +127,6 @@ std::string level_line(const LevelStats& ls, int L, const Hierarchy& h, const ch
     return s.str();
 }
 
-/// Keep the `keep` marked triangles of largest error (max first-order |phi|/|grad phi| over the face
-/// samples; ties by index), ascending: when the triangle budget cannot take every marked triangle, the
-/// pass refines where the mesh is farthest from S^l instead of not at all. Parallel, deterministic.
-std::vector<int> worst_marked(const Mesh& mesh, const LevelField& f, const std::vector<int>& marked, size_t keep)
-{
-    if (marked.size() <= keep) return marked;
-    std::vector<double> err(marked.size(), 0.0);
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, marked.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
-        const LevelField::Sampler smp(f);
-        for (size_t i = r.begin(); i != r.end(); ++i) {
-            const Tri& t = mesh.triangles[marked[i]];
-            double e = 0.0;
-            for (const auto& w : face_sample_weights())
-                e = std::max(e, std::abs(first_order_distance(
-                                    smp, w[0] * mesh.points[t[0]] + w[1] * mesh.points[t[1]] + w[2] * mesh.points[t[2]])));
-            err[i] = e;
-        }
-    });
-    std::vector<size_t> order(marked.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return err[a] != err[b] ? err[a] > err[b] : a < b; });
-    std::vector<int> out;
-    out.reserve(keep);
-    for (size_t i = 0; i < keep; ++i) out.push_back(marked[order[i]]);
-    std::sort(out.begin(), out.end());
-    return out;
-}
 
 } // namespace
 
@@ -485,18 +423,11 @@ FitResult extract(const Volume& volume, const ExtractOptions& o)
     return res;
 }
 
-FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                  const ExtractOptions& o)
+namespace {
+
+/// The stats every path shares: input, pyramid.
+FitResult start_result(const Volume& volume, const Pyramid& pyr)
 {
-    const auto tStart = Clock::now();
-    check_options(o.fit);
-    if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
-    if (o.guardedUniformSteps < 0) throw OptionError("guarded uniform steps must be >= 0");
-    if (!(o.guardedTrianglesOfMC > 0.0)) throw OptionError("guarded triangle budget (multiple of MC) must be > 0");
-    if (!(o.maxTrianglesOfMC > 0.0)) throw OptionError("triangle budget (multiple of MC) must be > 0");
-    if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
-    if (fields.empty() || fields.size() != pyr.levels.size())
-        throw InternalError("extract: distance fields do not match the pyramid (a bug)");
     FitResult res;
     FitStats& st = res.stats;
     st.input = volume.path;
@@ -506,13 +437,37 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     st.secondsRead = volume.secondsRead;
     st.secondsPrepare = volume.secondsPrepare;
     st.warnings = volume.warnings;
-    const FitOptions& fo = o.fit;
     st.levels = int(pyr.levels.size());
     st.levelReason = pyr.stats.reason;
     st.activeVoxels = pyr.stats.activeVoxels;
     st.voxelSize = pyr.stats.voxelSize;
     st.secondsPyramid = pyr.stats.seconds;
+    return res;
+}
+
+/// Anisotropic input fitted in its cubic index space (volume.h): the meshes go to the input's world last,
+/// after everything measured in the working space.
+void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStart)
+{
+    if (volume.inputTransform) {
+        for (Mesh* m : {&res.mesh, &res.baseMesh}) {
+            for (Vec3& p : m->points) p = volume.to_input_world(p);
+            if (volume.input_world_mirrors())
+                for (Tri& t : m->triangles) std::swap(t[1], t[2]);
+        }
+    }
+    res.stats.secondsTotal = seconds_since(tStart) + res.stats.secondsRead + res.stats.secondsPrepare;
+}
+
+/// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
+FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
+                        const ExtractOptions& o, Clock::time_point tStart)
+{
+    FitResult res = start_result(volume, pyr);
+    FitStats& st = res.stats;
+    const FitOptions& fo = o.fit;
     const int L = st.levels - 1;
+    st.path = "paper";
 
     auto t0 = Clock::now();
     BaseMeshStats bs;
@@ -615,17 +570,129 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
 
     measure_output(h, fields[0], st.epsilonWorld, st);
     res.mesh = h.mesh();
-    // Anisotropic input fitted in its cubic index space (volume.h): the meshes go to the input's world last,
-    // after everything measured in the working space.
-    if (volume.inputTransform) {
-        for (Mesh* m : {&res.mesh, &res.baseMesh}) {
-            for (Vec3& p : m->points) p = volume.to_input_world(p);
-            if (volume.input_world_mirrors())
-                for (Tri& t : m->triangles) std::swap(t[1], t[2]);
-        }
-    }
-    st.secondsTotal = seconds_since(tStart) + st.secondsRead + st.secondsPrepare;
+    finish_result(volume, res, tStart);
     return res;
+}
+
+/// The topology path: a base map of the level-0 marching-cubes surface and the map-guided fit
+/// (base_map.h, topology_fit.h). The pyramid's coarse levels are not used.
+FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
+                           const ExtractOptions& o, Clock::time_point tStart)
+{
+    FitResult res = start_result(volume, pyr);
+    FitStats& st = res.stats;
+    const FitOptions& fo = o.fit;
+    const LevelField& f0 = fields[0];
+    st.path = "topology";
+    auto t0 = Clock::now();
+    Mesh fine = extract_base_mesh(*pyr.levels[0], o.baseMesh);
+    st.secondsBaseMesh = seconds_since(t0);
+    if (fine.triangles.empty()) throw NoSurfaceError("the iso-surface is empty at level 0 (try another --iso)");
+    st.baseTrianglesRaw = fine.triangleCount();
+
+    t0 = Clock::now();
+    BaseMapOptions bo = o.baseMap;
+    bo.voxelSize = f0.voxelSize;
+    BaseMapStats bms;
+    const BaseMap map = build_base_map(fine, bo, &bms);
+    st.secondsDecimate = seconds_since(t0);
+    st.baseTrianglesDecimated = st.baseTriangles = map.base.triangleCount();
+    st.baseVertices = map.base.vertexCount();
+    st.decimationReduction = 1.0 - double(st.baseTriangles) / double(st.baseTrianglesRaw);
+    {
+        std::ostringstream s;
+        s << "base map of level 0: " << bms.fineTriangles << " -> " << bms.baseTriangles << " triangles, "
+          << bms.collapses << " collapses, " << bms.flips << " flips, refused " << bms.rejectedLink << " link, "
+          << bms.rejectedShape << " shape, " << bms.rejectedMap << " map; farthest fine vertex " << std::fixed
+          << std::setprecision(2) << bms.maxAssignedDistance / f0.voxelSize << " voxels, " << std::setprecision(3)
+          << bms.seconds << " s";
+        say(fo, s.str());
+    }
+    res.baseMesh = map.base;
+
+    t0 = Clock::now();
+    Hierarchy h(map.base);
+    TopologyFitOptions to = o.topologyFit;
+    st.epsilonWorld = epsilon_world(fo, f0.voxelSize);
+    st.epsilonVoxels = st.epsilonWorld / f0.voxelSize;
+    to.epsilon = st.epsilonWorld;
+    to.minEdge = fo.minEdgeVoxels * f0.voxelSize;
+    const size_t budget = std::max(size_t(o.topologyTrianglesOfMC * double(st.baseTrianglesRaw)),
+                                   std::min(o.topologyMinTriangles, st.baseTrianglesRaw));
+    to.maxTriangles = std::min(fo.maxTriangles, std::max<size_t>(1, budget));
+    const TopologyFitStats ts = topology_fit(h, map, f0, to);
+    st.secondsFit = seconds_since(t0);
+    st.adaptiveRoundsDone = ts.adaptiveRounds;
+    st.stopReason = ts.stopReason;
+    st.offSurfaceVertices = ts.lastRefused;
+    LevelStats ls;
+    ls.level = 0;
+    ls.voxelSize = f0.voxelSize;
+    ls.trianglesIn = map.base.triangleCount();
+    ls.trianglesOut = h.mesh().triangleCount();
+    ls.verticesOut = h.mesh().vertexCount();
+    ls.rounds = o.topologyFit.relaxRounds;
+    ls.refineMarked = ts.marked;
+    ls.seconds = ts.seconds;
+    st.perLevel.push_back(ls);
+    {
+        std::ostringstream s;
+        s << "topology fit at level 0: " << ts.uniformSteps << " uniform and " << ts.adaptiveRounds
+          << " adaptive steps, " << h.mesh().triangleCount() << " triangles, " << ts.lastRefused
+          << " vertices left on the MC mesh (snap onto S^0 refused), " << ts.undone << " moves undone ("
+          << ts.stopReason << "), " << std::fixed << std::setprecision(3) << ts.seconds << " s";
+        say(fo, s.str());
+    }
+    measure_output(h, f0, st.epsilonWorld, st);
+    res.mesh = h.mesh();
+    finish_result(volume, res, tStart);
+    return res;
+}
+
+} // namespace
+
+FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
+                  const ExtractOptions& o)
+{
+    const auto tStart = Clock::now();
+    check_options(o.fit);
+    if (!(o.alpha > 0.0)) throw OptionError("alpha must be > 0 (paper: 0.5), got " + std::to_string(o.alpha));
+    if (o.guardedUniformSteps < 0) throw OptionError("guarded uniform steps must be >= 0");
+    if (!(o.guardedTrianglesOfMC > 0.0)) throw OptionError("guarded triangle budget (multiple of MC) must be > 0");
+    if (!(o.maxTrianglesOfMC > 0.0)) throw OptionError("triangle budget (multiple of MC) must be > 0");
+    if (!(o.topologyTrianglesOfMC > 0.0)) throw OptionError("topology path triangle budget (multiple of MC) must be > 0");
+    if (!(o.autoMaxErrorVoxels > 0.0)) throw OptionError("auto path error bound must be > 0 voxels");
+    if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
+    if (fields.empty() || fields.size() != pyr.levels.size())
+        throw InternalError("extract: distance fields do not match the pyramid (a bug)");
+    auto topology = [&](const std::string& why) {
+        say(o.fit, "path: topology (" + why + ")");
+        FitResult r = extract_topology(volume, pyr, fields, o, tStart);
+        r.stats.pathReason = why;
+        return r;
+    };
+    if (o.path == FitPath::Topology) return topology("asked for");
+    if (o.path == FitPath::Auto && pyr.stats.automatic && pyr.stats.refusedByGuard > 0)
+        return topology("the topology guard refused " + std::to_string(pyr.stats.refusedByGuard) +
+                        " level(s): max dilation changes the surface's topology");
+    FitResult paper = extract_paper(volume, pyr, fields, o, tStart);
+    if (o.path == FitPath::Paper) {
+        paper.stats.pathReason = "asked for";
+        return paper;
+    }
+    if (paper.stats.levels > 1 && paper.stats.error.maxVoxels > o.autoMaxErrorVoxels) {
+        std::ostringstream s;
+        s << "the paper path's max error " << std::fixed << std::setprecision(2) << paper.stats.error.maxVoxels
+          << " voxels exceeds " << o.autoMaxErrorVoxels << ": a coarse level filled a concavity the fit did not recover";
+        FitResult r = topology(s.str());
+        r.stats.paperMaxErrorVoxels = paper.stats.error.maxVoxels;
+        return r;
+    }
+    paper.stats.pathReason = paper.stats.levels > 1
+                                 ? "coarse levels keep the topology and the fit reaches S^0 within the error bound"
+                                 : "one level (size rule), nothing to choose";
+    say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
+    return paper;
 }
 
 } // namespace vdb_isofit

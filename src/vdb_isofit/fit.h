@@ -15,6 +15,7 @@
 /// Deterministic: every stage is (see project.h, relax.h, refine.h, hierarchy.h), so the output is the same
 /// for any thread count.
 
+#include "vdb_isofit/base_map.h"
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/decimate.h"
 #include "vdb_isofit/distance.h"
@@ -25,6 +26,7 @@
 #include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/refine.h"
 #include "vdb_isofit/relax.h"
+#include "vdb_isofit/topology_fit.h"
 
 #include <functional>
 #include <string>
@@ -111,6 +113,11 @@ struct FitStats
     double iso = 0.0;                  ///< input units
     int levels = 0;                    ///< L + 1
     std::string levelReason;           ///< why that many (pyramid.h)
+    std::string path;                  ///< "paper" (pyramid coarse-to-fine) or "topology" (base map of level 0)
+    std::string pathReason;            ///< why that path (ExtractOptions::path)
+    double paperMaxErrorVoxels = -1.0; ///< auto path: the paper path's max face-sample error when it was
+                                       ///< tried and replaced by the topology path (voxels of level 0), else -1
+    size_t offSurfaceVertices = 0;     ///< topology path: output vertices left on the fine mesh, not on S^0
     std::vector<double> voxelSize;     ///< per level, world units
     std::vector<size_t> activeVoxels;  ///< per level
     // base mesh
@@ -142,9 +149,30 @@ struct FitStats
     std::vector<std::string> warnings;
 };
 
+/// Which coarse-to-fine route extract() takes.
+enum class FitPath
+{
+    Auto,     ///< the paper's pyramid path, unless the topology guard refused levels (max dilation changed the
+              ///< topology) or its output misses S^0 by more than autoMaxErrorVoxels (a coarse level filled a
+              ///< concavity the fit did not recover): then the topology path (topology_fit.h)
+    Paper,    ///< always the pyramid path (paper section 4)
+    Topology  ///< always the base map of the level-0 surface (base_map.h, topology_fit.h)
+};
+
 /// Options of the whole pipeline (extract()).
 struct ExtractOptions
 {
+    FitPath path = FitPath::Auto; ///< see FitPath
+    /// Auto: the paper path's output is replaced by the topology path's when its max face-sample error
+    /// against S^0 exceeds this, voxels of level 0 (> 0; the issue-8 target is 1 voxel; the synthetic cases
+    /// measure 0.13-0.40)
+    double autoMaxErrorVoxels = 1.0;
+    BaseMapOptions baseMap;       ///< topology path: the base map (voxelSize is set from level 0)
+    TopologyFitOptions topologyFit; ///< topology path: the fit (epsilon, minEdge, maxTriangles are set from fit)
+    double topologyTrianglesOfMC = 0.25; ///< topology path: triangle budget, multiple of level 0's MC count, > 0
+    /// topology path: the budget is at least min(this, MC's count), triangles (the 25% target is for MC
+    /// counts >= 150k; smaller surfaces get up to this many for the error bounds), >= 1
+    size_t topologyMinTriangles = 37500;
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
     DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
     BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h

@@ -511,4 +511,40 @@ MeshStats mesh_stats(const Mesh& mesh)
     return st;
 }
 
+// Undo the moves that turned a triangle over: every triangle whose normal now points against its normal
+// in `before` gets its three vertices back to `before`, repeated until none is left (restoring a vertex
+// can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
+// deterministic. Returns the vertices restored. Used at level 0 (FitOptions::undoFlips).
+size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before)
+{
+    auto flipped = [&](const Tri& t) {
+        const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
+        const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
+        return n.dot(o) <= 0.0;
+    };
+    // Almost always nothing flipped: find out in parallel (a pure test), and pay the serial pass only
+    // when something did (serially over all triangles it cost 0.27 s of the 256^3 vessel's fit).
+    std::vector<unsigned char> any(mesh.triangles.size(), 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 4096),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                          for (size_t t = r.begin(); t != r.end(); ++t) any[t] = flipped(mesh.triangles[t]);
+                      });
+    if (std::find(any.begin(), any.end(), 1) == any.end()) return 0;
+    size_t restored = 0;
+    for (int it = 0; it < 20; ++it) {
+        size_t now = 0;
+        for (const Tri& t : mesh.triangles) {
+            if (!flipped(t)) continue;
+            for (int k = 0; k < 3; ++k)
+                if (P[t[k]] != before[t[k]]) {
+                    P[t[k]] = before[t[k]];
+                    ++now;
+                }
+        }
+        restored += now;
+        if (now == 0) break;
+    }
+    return restored;
+}
+
 } // namespace vdb_isofit

@@ -131,4 +131,10 @@ struct MeshStats
 /// Cost O(triangles), serial.
 MeshStats mesh_stats(const Mesh& mesh);
 
+/// Undo the moves that turned a triangle over: every triangle whose normal now points against its normal
+/// with the positions `before` gets its three vertices back to `before`, repeated until none is left.
+/// Returns the vertices restored. The test is parallel, the restoring serial in triangle order:
+/// deterministic. Cost O(triangles).
+size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before);
+
 } // namespace vdb_isofit

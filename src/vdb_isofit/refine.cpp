@@ -224,4 +224,29 @@ SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double thr
     return e;
 }
 
+std::vector<int> worst_marked(const Mesh& mesh, const LevelField& f, const std::vector<int>& marked, size_t keep)
+{
+    if (marked.size() <= keep) return marked;
+    std::vector<double> err(marked.size(), 0.0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, marked.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+        const LevelField::Sampler smp(f);
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const Tri& t = mesh.triangles[marked[i]];
+            double e = 0.0;
+            for (const auto& w : face_sample_weights())
+                e = std::max(e, std::abs(first_order_distance(
+                                    smp, w[0] * mesh.points[t[0]] + w[1] * mesh.points[t[1]] + w[2] * mesh.points[t[2]])));
+            err[i] = e;
+        }
+    });
+    std::vector<size_t> order(marked.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return err[a] != err[b] ? err[a] > err[b] : a < b; });
+    std::vector<int> out;
+    out.reserve(keep);
+    for (size_t i = 0; i < keep; ++i) out.push_back(marked[order[i]]);
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
 } // namespace vdb_isofit

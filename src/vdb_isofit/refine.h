@@ -90,4 +90,9 @@ struct SurfaceError
 SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold = 0.0,
                            double firstOrderBelow = 0.0);
 
+/// Keep the `keep` marked triangles of largest error (max first-order |phi|/|grad phi| over the face
+/// samples; ties by index), ascending: when the triangle budget cannot take every marked triangle, the
+/// pass refines where the mesh is farthest from S^l instead of not at all. Parallel, deterministic.
+std::vector<int> worst_marked(const Mesh& mesh, const LevelField& field, const std::vector<int>& marked, size_t keep);
+
 } // namespace vdb_isofit

@@ -92,6 +92,9 @@ std::string stats_json(const FitStats& st)
     j.close();
     j.i("levels", st.levels);
     j.str("level_reason", st.levelReason);
+    j.str("path", st.path);
+    j.str("path_reason", st.pathReason);
+    if (st.paperMaxErrorVoxels >= 0) j.n("paper_path_max_error_voxels", st.paperMaxErrorVoxels);
     j.openArray("voxel_size");
     for (double v : st.voxelSize) j.kv("", num(v));
     j.closeArray();
@@ -131,6 +134,7 @@ std::string stats_json(const FitStats& st)
     j.i("adaptive_rounds", st.adaptiveRoundsDone);
     j.str("stop_reason", st.stopReason);
     j.u("projection_failures", st.projectionFailures);
+    j.u("off_surface_vertices", st.offSurfaceVertices);
     j.open("output");
     j.u("vertices", st.vertices);
     j.u("triangles", st.triangles);

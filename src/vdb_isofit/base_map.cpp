@@ -1,0 +1,476 @@
+/// @file base_map.cpp
+/// Half-edge-collapse simplification with a closest-point map of the fine vertices over the base triangles
+/// (base_map.h). Flat arrays and per-vertex triangle lists: the edit is local, the checks are done before it
+/// (nothing is rolled back), so a collapse costs its fan plus the fine vertices assigned to it.
+
+#include "vdb_isofit/base_map.h"
+
+#include "vdb_isofit/errors.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <queue>
+#include <tuple>
+
+namespace vdb_isofit {
+
+Vec3 closest_point_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c,
+                               std::array<double, 3>* bary)
+{
+    auto out = [&](double u, double v, double w) {
+        if (bary) *bary = {u, v, w};
+        return a * u + b * v + c * w;
+    };
+    const Vec3 ab = b - a, ac = c - a, ap = p - a;
+    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+    if (d1 <= 0 && d2 <= 0) return out(1, 0, 0);
+    const Vec3 bp = p - b;
+    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+    if (d3 >= 0 && d4 <= d3) return out(0, 1, 0);
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+        const double v = d1 / (d1 - d3);
+        return out(1 - v, v, 0);
+    }
+    const Vec3 cp = p - c;
+    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+    if (d6 >= 0 && d5 <= d6) return out(0, 0, 1);
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+        const double w = d2 / (d2 - d6);
+        return out(1 - w, 0, w);
+    }
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return out(0, 1 - w, w);
+    }
+    const double den = va + vb + vc;
+    if (!(std::abs(den) > 0)) return out(1, 0, 0); // degenerate triangle: its first corner
+    const double v = vb / den, w = vc / den;
+    return out(1 - v - w, v, w);
+}
+
+Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p, int* fineTriangle)
+{
+    double best = std::numeric_limits<double>::infinity();
+    Vec3 bestQ = p;
+    int bestT = -1;
+    for (int i = 0; i < count; ++i) {
+        const int T = baseTriangles[i];
+        for (int k = map.patchOffset[T]; k < map.patchOffset[T + 1]; ++k) {
+            const int f = map.patchTris[k];
+            const Tri& t = map.fine.triangles[f];
+            const Vec3 q = closest_point_on_triangle(p, map.fine.points[t[0]], map.fine.points[t[1]],
+                                                     map.fine.points[t[2]]);
+            const double d = (q - p).lengthSqr();
+            if (d < best || (d == best && f < bestT)) {
+                best = d;
+                bestQ = q;
+                bestT = f;
+            }
+        }
+    }
+    if (fineTriangle) *fineTriangle = bestT;
+    return bestQ;
+}
+
+namespace {
+
+double min_angle_cos_max(const Vec3& a, const Vec3& b, const Vec3& c)
+{
+    // the largest cosine of the three angles = cosine of the smallest angle
+    auto cosAt = [](const Vec3& o, const Vec3& p, const Vec3& q) {
+        const Vec3 u = p - o, v = q - o;
+        const double l = u.length() * v.length();
+        return l > 0 ? u.dot(v) / l : 1.0;
+    };
+    return std::max({cosAt(a, b, c), cosAt(b, c, a), cosAt(c, a, b)});
+}
+
+class Simplifier
+{
+public:
+    Simplifier(const Mesh& fine, const BaseMapOptions& o, BaseMapStats& st)
+        : P(fine.points), T(fine.triangles), opt(o), stats(st)
+    {
+        const size_t nv = P.size(), nt = T.size();
+        triAlive.assign(nt, 1);
+        vertAlive.assign(nv, 0);
+        vt.assign(nv, {});
+        for (size_t t = 0; t < nt; ++t)
+            for (int c : T[t]) {
+                vt[c].push_back(int(t));
+                vertAlive[c] = 1;
+            }
+        faceVerts.assign(nt, {});
+        fineFace.assign(nv, -1);
+        fineN.assign(nv, Vec3(0.0));
+        for (size_t t = 0; t < nt; ++t) {
+            const Vec3 n = normal(int(t));
+            for (int c : T[t]) fineN[c] += n;
+        }
+        for (Vec3& n : fineN) {
+            const double l = n.length();
+            if (l > 0) n /= l;
+        }
+        aliveTris = nt;
+        const double h = o.voxelSize;
+        maxEdge2 = (o.maxEdgeVoxels * h) * (o.maxEdgeVoxels * h);
+        maxErr2 = (o.maxErrorVoxels * h) * (o.maxErrorVoxels * h);
+        cosNormal = std::cos(o.maxNormalDeviationDegrees * M_PI / 180.0);
+        cosTurn = std::cos(o.maxTurnDegrees * M_PI / 180.0);
+        cosMinAngle = std::cos(o.minAngleDegrees * M_PI / 180.0);
+        minArea2 = std::pow(1e-6 * h * h, 2);
+    }
+
+    Vec3 normal(int t) const
+    {
+        const Tri& c = T[t];
+        return (P[c[1]] - P[c[0]]).cross(P[c[2]] - P[c[0]]);
+    }
+
+    void neighbours(int v, std::vector<int>& out) const
+    {
+        out.clear();
+        for (int t : vt[v])
+            for (int c : T[t])
+                if (c != v) out.push_back(c);
+        std::sort(out.begin(), out.end());
+        out.erase(std::unique(out.begin(), out.end()), out.end());
+    }
+
+    bool hasEdge(int u, int v) const
+    {
+        for (int t : vt[u])
+            for (int c : T[t])
+                if (c == v) return true;
+        return false;
+    }
+
+    /// Try the half-edge collapse u -> v (u removed). All checks before the edit.
+    bool collapse(int u, int v)
+    {
+        // the two triangles of the edge and their opposite vertices
+        int shared = 0;
+        for (int t : vt[u])
+            for (int c : T[t])
+                if (c == v) ++shared;
+        if (shared != 2) {
+            ++stats.rejectedLink;
+            return false;
+        }
+        neighbours(u, nu);
+        neighbours(v, nv);
+        common.clear();
+        std::set_intersection(nu.begin(), nu.end(), nv.begin(), nv.end(), std::back_inserter(common));
+        // link condition: the endpoints share exactly the two opposite vertices
+        if (common.size() != 2 || vt[common[0]].size() <= 3 || vt[common[1]].size() <= 3) {
+            ++stats.rejectedLink;
+            return false;
+        }
+        const int newValence = int(nu.size() + nv.size()) - 4;
+        if (newValence > opt.maxValence || newValence < 3) {
+            ++stats.rejectedLink;
+            return false;
+        }
+        // the triangles that keep living with u replaced by v
+        mod.clear();
+        modTri.clear();
+        modN.clear();
+        for (int t : vt[u]) {
+            const Tri& c = T[t];
+            if (c[0] == v || c[1] == v || c[2] == v) continue;
+            Tri n = c;
+            for (int& x : n)
+                if (x == u) x = v;
+            const Vec3 nn = (P[n[1]] - P[n[0]]).cross(P[n[2]] - P[n[0]]);
+            const Vec3 no = normal(t);
+            const double ln = nn.length(), lo = no.length();
+            bool ok = ln * ln > minArea2 && nn.dot(no) > cosTurn * ln * lo;
+            if (ok) {
+                const double cNew = min_angle_cos_max(P[n[0]], P[n[1]], P[n[2]]);
+                const double cOld = min_angle_cos_max(P[c[0]], P[c[1]], P[c[2]]);
+                ok = cNew <= std::max(cosMinAngle, cOld) + 1e-12;
+            }
+            if (ok)
+                for (int i = 0; i < 3; ++i)
+                    if (n[i] == v)
+                        ok = ok && (P[n[(i + 1) % 3]] - P[v]).lengthSqr() <= maxEdge2 &&
+                             (P[n[(i + 2) % 3]] - P[v]).lengthSqr() <= maxEdge2;
+            if (!ok) {
+                ++stats.rejectedShape;
+                return false;
+            }
+            mod.push_back(t);
+            modTri.push_back(n);
+            modN.push_back(ln > 0 ? nn / ln : nn);
+        }
+        // the map: u and every fine vertex over u's fan go to the nearest new triangle that faces their way
+        cand.clear();
+        cand.push_back(u);
+        for (int t : vt[u]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        assign.resize(cand.size());
+        double farthest = 0.0;
+        for (size_t i = 0; i < cand.size(); ++i) {
+            const int x = cand[i];
+            double best = std::numeric_limits<double>::infinity();
+            int bestK = -1;
+            for (size_t k = 0; k < mod.size(); ++k) {
+                if (fineN[x].dot(modN[k]) < cosNormal) continue;
+                const Tri& n = modTri[k];
+                const double d = (closest_point_on_triangle(P[x], P[n[0]], P[n[1]], P[n[2]]) - P[x]).lengthSqr();
+                if (d < best) {
+                    best = d;
+                    bestK = int(k);
+                }
+            }
+            if (bestK < 0 || best > maxErr2) {
+                ++stats.rejectedMap;
+                return false;
+            }
+            assign[i] = mod[bestK];
+            farthest = std::max(farthest, best);
+        }
+        maxAssigned2 = std::max(maxAssigned2, farthest);
+        // apply
+        for (int t : vt[u]) {
+            faceVerts[t].clear();
+            const Tri& c = T[t];
+            if (c[0] == v || c[1] == v || c[2] == v) {
+                triAlive[t] = 0;
+                --aliveTris;
+                for (int x : c)
+                    if (x != u) vt[x].erase(std::find(vt[x].begin(), vt[x].end(), t));
+            }
+        }
+        for (size_t k = 0; k < mod.size(); ++k) {
+            T[mod[k]] = modTri[k];
+            vt[v].push_back(mod[k]);
+        }
+        vt[u].clear();
+        vertAlive[u] = 0;
+        for (size_t i = 0; i < cand.size(); ++i) {
+            faceVerts[assign[i]].push_back(cand[i]);
+            fineFace[cand[i]] = assign[i];
+        }
+        ++stats.collapses;
+        return true;
+    }
+
+    /// Flip edge (u, v) when it lowers the valence deviation, keeps shapes and the map (base_map.h).
+    bool flip(int u, int v)
+    {
+        int t0 = -1, t1 = -1, a = -1, b = -1;
+        for (int t : vt[u]) {
+            const Tri& c = T[t];
+            for (int i = 0; i < 3; ++i) {
+                if (c[i] == u && c[(i + 1) % 3] == v) { t0 = t; a = c[(i + 2) % 3]; }
+                if (c[i] == v && c[(i + 1) % 3] == u) { t1 = t; b = c[(i + 2) % 3]; }
+            }
+        }
+        if (t0 < 0 || t1 < 0 || a == b || vt[u].size() <= 3 || vt[v].size() <= 3 || hasEdge(a, b)) return false;
+        auto dev = [](int x) { return (x - 6) * (x - 6); };
+        const int vu = int(vt[u].size()), vv = int(vt[v].size()), va = int(vt[a].size()), vb = int(vt[b].size());
+        const int before = dev(vu) + dev(vv) + dev(va) + dev(vb);
+        const int after = dev(vu - 1) + dev(vv - 1) + dev(va + 1) + dev(vb + 1);
+        if (after >= before) return false;
+        const Tri n0{u, b, a}, n1{v, a, b};
+        const Vec3 o0 = normal(t0), o1 = normal(t1);
+        const Vec3 m0 = (P[n0[1]] - P[n0[0]]).cross(P[n0[2]] - P[n0[0]]);
+        const Vec3 m1 = (P[n1[1]] - P[n1[0]]).cross(P[n1[2]] - P[n1[0]]);
+        const double lm0 = m0.length(), lm1 = m1.length();
+        if (!(lm0 * lm0 > minArea2 && lm1 * lm1 > minArea2)) return false;
+        // nearly flat edges only, and the new pair must agree with the old pair
+        const double cosFlat = std::cos(30.0 * M_PI / 180.0);
+        if (o0.dot(o1) < cosFlat * o0.length() * o1.length() || m0.dot(m1) < cosFlat * lm0 * lm1) return false;
+        const double cOld = std::max(min_angle_cos_max(P[u], P[v], P[a]), min_angle_cos_max(P[v], P[u], P[b]));
+        const double cNew = std::max(min_angle_cos_max(P[u], P[b], P[a]), min_angle_cos_max(P[v], P[a], P[b]));
+        if (cNew > std::max(cOld, std::cos(20.0 * M_PI / 180.0))) return false;
+        const Vec3 mn[2] = {m0 / lm0, m1 / lm1};
+        const Tri* nt[2] = {&n0, &n1};
+        double farthest = 0.0;
+        cand.clear();
+        cand.insert(cand.end(), faceVerts[t0].begin(), faceVerts[t0].end());
+        cand.insert(cand.end(), faceVerts[t1].begin(), faceVerts[t1].end());
+        assign.resize(cand.size());
+        for (size_t i = 0; i < cand.size(); ++i) {
+            const int x = cand[i];
+            double best = std::numeric_limits<double>::infinity();
+            int bestK = -1;
+            for (int k = 0; k < 2; ++k) {
+                if (fineN[x].dot(mn[k]) < cosNormal) continue;
+                const Tri& n = *nt[k];
+                const double d = (closest_point_on_triangle(P[x], P[n[0]], P[n[1]], P[n[2]]) - P[x]).lengthSqr();
+                if (d < best) { best = d; bestK = k; }
+            }
+            if (bestK < 0 || best > maxErr2) return false;
+            assign[i] = bestK == 0 ? t0 : t1;
+            farthest = std::max(farthest, best);
+        }
+        maxAssigned2 = std::max(maxAssigned2, farthest);
+        faceVerts[t0].clear();
+        faceVerts[t1].clear();
+        T[t0] = n0;
+        T[t1] = n1;
+        vt[u].erase(std::find(vt[u].begin(), vt[u].end(), t1));
+        vt[v].erase(std::find(vt[v].begin(), vt[v].end(), t0));
+        vt[a].push_back(t1);
+        vt[b].push_back(t0);
+        for (size_t i = 0; i < cand.size(); ++i) {
+            faceVerts[assign[i]].push_back(cand[i]);
+            fineFace[cand[i]] = assign[i];
+        }
+        ++stats.flips;
+        return true;
+    }
+
+    void run(size_t target)
+    {
+        using Entry = std::tuple<double, int, int>;
+        for (int pass = 0; pass < opt.passes && aliveTris > target; ++pass) {
+            const size_t before = stats.collapses;
+            std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q;
+            for (size_t t = 0; t < T.size(); ++t) {
+                if (!triAlive[t]) continue;
+                for (int i = 0; i < 3; ++i) {
+                    const int a = T[t][i], b = T[t][(i + 1) % 3];
+                    if (a < b) q.emplace((P[a] - P[b]).lengthSqr(), a, b);
+                }
+            }
+            while (!q.empty() && aliveTris > target) {
+                const auto [len, a, b] = q.top();
+                q.pop();
+                if (!vertAlive[a] || !vertAlive[b] || !hasEdge(a, b)) continue;
+                int kept = -1;
+                if (collapse(b, a)) kept = a;
+                else if (collapse(a, b)) kept = b;
+                if (kept < 0) continue;
+                neighbours(kept, nv);
+                for (int w : nv) q.emplace((P[kept] - P[w]).lengthSqr(), std::min(kept, w), std::max(kept, w));
+            }
+            if (stats.collapses == before) break;
+        }
+        for (int r = 0; r < opt.flipRounds; ++r) {
+            size_t flips = 0;
+            for (size_t t = 0; t < T.size(); ++t) {
+                if (!triAlive[t]) continue;
+                for (int i = 0; i < 3; ++i) {
+                    const int a = T[t][i], b = T[t][(i + 1) % 3];
+                    if (a < b && flip(a, b)) {
+                        ++flips;
+                        break; // triangle t changed
+                    }
+                }
+            }
+            if (flips == 0) break;
+        }
+    }
+
+    const std::vector<Vec3>& P;
+    std::vector<Tri> T;
+    std::vector<char> triAlive, vertAlive;
+    std::vector<std::vector<int>> vt, faceVerts;
+    std::vector<int> fineFace;
+    std::vector<Vec3> fineN;
+    size_t aliveTris = 0;
+    double maxAssigned2 = 0.0;
+
+private:
+    const BaseMapOptions& opt;
+    BaseMapStats& stats;
+    double maxEdge2 = 0, maxErr2 = 0, cosNormal = 0, cosTurn = 0, cosMinAngle = 0, minArea2 = 0;
+    std::vector<int> nu, nv, common, mod, cand, assign;
+    std::vector<Tri> modTri;
+    std::vector<Vec3> modN;
+};
+
+} // namespace
+
+BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* statsOut)
+{
+    const auto start = std::chrono::steady_clock::now();
+    if (!(o.voxelSize > 0) || !(o.trianglesPerBase >= 1) || !(o.maxEdgeVoxels > 0) || !(o.maxErrorVoxels > 0) ||
+        !(o.maxNormalDeviationDegrees > 0 && o.maxNormalDeviationDegrees <= 180) ||
+        !(o.maxTurnDegrees > 0 && o.maxTurnDegrees <= 180) || !(o.minAngleDegrees >= 0 && o.minAngleDegrees <= 60) ||
+        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0)
+        throw OptionError("build_base_map: need voxelSize > 0, trianglesPerBase >= 1, maxEdgeVoxels > 0, "
+                          "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds >= 0");
+    const ValidationReport rep = validate(fine, ValidateOptions{0.0, 180.0, false});
+    if (!rep.ok()) throw InputError("build_base_map: the fine mesh must be closed, manifold and oriented: " + rep.message);
+    BaseMapStats st;
+    st.fineTriangles = fine.triangleCount();
+    const size_t target = o.targetTriangles > 0 ? o.targetTriangles
+                                                : size_t(double(fine.triangleCount()) / o.trianglesPerBase);
+    Simplifier s(fine, o, st);
+    s.run(std::max<size_t>(target, 4));
+
+    BaseMap map;
+    map.fine = fine;
+    // compact the base: alive vertices and triangles in index order
+    std::vector<int> vIndex(fine.vertexCount(), -1), tIndex(s.T.size(), -1);
+    for (size_t v = 0; v < fine.vertexCount(); ++v)
+        if (s.vertAlive[v]) {
+            vIndex[v] = int(map.baseVertexFine.size());
+            map.baseVertexFine.push_back(int(v));
+            map.base.points.push_back(fine.points[v]);
+        }
+    for (size_t t = 0; t < s.T.size(); ++t)
+        if (s.triAlive[t]) {
+            tIndex[t] = int(map.base.triangles.size());
+            const Tri& c = s.T[t];
+            map.base.triangles.push_back({vIndex[c[0]], vIndex[c[1]], vIndex[c[2]]});
+        }
+    map.base.vertexLevel.assign(map.base.points.size(), 0);
+    const size_t nv = fine.vertexCount();
+    map.fineFace.assign(nv, -1);
+    map.fineBary.assign(nv, {0, 0, 0});
+    for (size_t v = 0; v < nv; ++v) {
+        if (s.vertAlive[v]) {
+            const int t = s.vt[v].front();
+            map.fineFace[v] = tIndex[t];
+            for (int i = 0; i < 3; ++i) map.fineBary[v][i] = s.T[t][i] == int(v) ? 1.0 : 0.0;
+        } else if (s.fineFace[v] >= 0) {
+            const int t = s.fineFace[v];
+            map.fineFace[v] = tIndex[t];
+            const Tri& c = s.T[t];
+            closest_point_on_triangle(fine.points[v], fine.points[c[0]], fine.points[c[1]], fine.points[c[2]],
+                                      &map.fineBary[v]);
+        }
+    }
+    // patches: a fine triangle belongs to the base triangles of its corners (all of a base vertex's fan)
+    std::vector<std::pair<int, int>> pairs; // (base triangle, fine triangle)
+    pairs.reserve(fine.triangleCount() * 3);
+    std::vector<int> sets;
+    for (size_t f = 0; f < fine.triangleCount(); ++f) {
+        sets.clear();
+        for (int c : fine.triangles[f]) {
+            if (s.vertAlive[c]) {
+                for (int t : s.vt[c]) sets.push_back(tIndex[t]);
+            } else if (s.fineFace[c] >= 0) {
+                sets.push_back(tIndex[s.fineFace[c]]);
+            }
+        }
+        std::sort(sets.begin(), sets.end());
+        sets.erase(std::unique(sets.begin(), sets.end()), sets.end());
+        for (int T : sets) pairs.emplace_back(T, int(f));
+    }
+    std::sort(pairs.begin(), pairs.end());
+    map.patchOffset.assign(map.base.triangles.size() + 1, 0);
+    for (const auto& pr : pairs) ++map.patchOffset[pr.first + 1];
+    for (size_t T = 0; T < map.base.triangles.size(); ++T) map.patchOffset[T + 1] += map.patchOffset[T];
+    map.patchTris.resize(pairs.size());
+    for (size_t k = 0; k < pairs.size(); ++k) map.patchTris[k] = pairs[k].second;
+
+    st.baseTriangles = map.base.triangleCount();
+    st.baseVertices = map.base.vertexCount();
+    st.maxAssignedDistance = std::sqrt(s.maxAssigned2);
+    st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    require_valid(map.base, "build_base_map: base mesh", ValidateOptions{0.0, 180.0, false});
+    if (statsOut) *statsOut = st;
+    return map;
+}
+
+} // namespace vdb_isofit

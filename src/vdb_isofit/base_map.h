@@ -1,0 +1,91 @@
+#pragma once
+/// @file base_map.h
+/// A coarse base mesh of a fine surface mesh with a map of the fine surface over the base triangles, in the
+/// manner of MAPS (Lee, Sweldens, Schroeder, Cowsar, Dobkin 1998: "MAPS: Multiresolution Adaptive
+/// Parameterization of Surfaces"), for a fit that must keep the fine surface's topology (topology_fit.h).
+///
+/// The fine mesh (the level-0 marching-cubes surface) is simplified by half-edge collapses u -> v (v keeps
+/// its position, so every base vertex is a fine vertex). A collapse is refused when it breaks the link
+/// condition (the two endpoints share exactly the two opposite vertices, so the components and the genus are
+/// kept exactly), would turn or fold a triangle, or would leave a fine vertex of the touched region with no
+/// new triangle near it: every fine vertex is assigned to one base triangle, the one of the new fan whose
+/// closest point is nearest to it among those whose normal agrees with the fine vertex normal, and a
+/// collapse whose best assignment is farther than maxErrorVoxels or whose normals disagree is refused.
+/// So the fine points over a base triangle form a patch on one sheet of the surface: a base triangle never
+/// spans a sulcus or a thin gap (its patch would need fine vertices of both sheets, whose normals oppose).
+/// Only the touched region is reassigned at each collapse (what MAPS does with its local conformal maps;
+/// here by closest points in 3D, which the normal bound keeps one-to-one in practice).
+///
+/// The patch of a base triangle is the set of fine triangles with a vertex assigned to it (or incident to
+/// one of its corners); patches overlap along their borders. closest_on_patches() is then "the fine surface
+/// point at this parameter location": a point near base triangle T is mapped to the nearest point of T's
+/// patch, which cannot be on another sheet.
+///
+/// Units: world units for positions; option lengths in voxels of the fine mesh's level (voxelSize).
+/// Serial, fixed order (edge length, then vertex indices): deterministic. Cost O(F log F) for the queue plus
+/// about 36 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles).
+
+#include "vdb_isofit/mesh.h"
+
+#include <array>
+#include <cstddef>
+#include <vector>
+
+namespace vdb_isofit {
+
+struct BaseMapOptions
+{
+    double voxelSize = 1.0;               ///< world units of one voxel of the fine mesh's level; > 0
+    /// stop when the base has at most this many triangles; 0 = fine triangles / trianglesPerBase
+    size_t targetTriangles = 0;
+    double trianglesPerBase = 80.0;       ///< fine triangles per base triangle when targetTriangles is 0; >= 1
+    double maxEdgeVoxels = 12.0;          ///< no collapse makes an edge longer than this, voxels; > 0
+    double maxErrorVoxels = 1.5;          ///< every fine vertex within this of its base triangle, voxels; > 0
+    double maxNormalDeviationDegrees = 75.0; ///< fine vertex normal within this of its base triangle's (0..180)
+    double maxTurnDegrees = 50.0;         ///< a collapse turns no triangle's normal by more (0..180)
+    double minAngleDegrees = 12.0;        ///< new triangles keep a smallest angle >= min(this, the worst they
+                                          ///< replace) (0..60)
+    int maxValence = 10;                  ///< the kept vertex has at most this many neighbours (>= 4)
+    int passes = 3;                       ///< sweeps over all edges (a refused edge is retried next sweep), >= 1
+    int flipRounds = 3;                   ///< valence-improving edge flips of the base after collapsing, >= 0
+};
+
+struct BaseMapStats
+{
+    size_t fineTriangles = 0, baseTriangles = 0, baseVertices = 0;
+    size_t collapses = 0, flips = 0;
+    size_t rejectedLink = 0;    ///< link condition or valence
+    size_t rejectedShape = 0;   ///< turn, fold, small angle, long edge
+    size_t rejectedMap = 0;     ///< a fine vertex would be too far from (or facing away from) the base
+    double maxAssignedDistance = 0.0; ///< world units: farthest fine vertex from its base triangle
+    double seconds = 0.0;
+};
+
+/// The base mesh and the map. Base triangle indices are those of `base.triangles`.
+struct BaseMap
+{
+    Mesh fine;                             ///< the fine surface (as given)
+    Mesh base;                             ///< closed, manifold, oriented; vertices are fine vertices
+    std::vector<int> baseVertexFine;       ///< fine vertex index of each base vertex
+    std::vector<int> fineFace;             ///< base triangle of each fine vertex (its own fan's first for base vertices)
+    std::vector<std::array<double, 3>> fineBary; ///< barycentric coordinates of the fine vertex's closest
+                                           ///< point in its base triangle
+    std::vector<int> patchOffset;          ///< CSR over base triangles: patch of T = patchTris[offset[T]..offset[T+1])
+    std::vector<int> patchTris;            ///< fine triangle indices
+};
+
+/// Build the base mesh and map from a closed, manifold, oriented fine mesh (throws InputError otherwise,
+/// OptionError for options out of range). The base has the fine mesh's components and genus.
+BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& options = {}, BaseMapStats* stats = nullptr);
+
+/// Closest point to p on the union of the patches of the listed base triangles (world units). Writes the
+/// fine triangle it lies in to *fineTriangle when given. Thread-safe (read-only). Cost O(patch triangles).
+Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p,
+                        int* fineTriangle = nullptr);
+
+/// Closest point to p on triangle (a, b, c) (Ericson, Real-Time Collision Detection, 5.1.5); bary receives
+/// its barycentric coordinates when given.
+Vec3 closest_point_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c,
+                               std::array<double, 3>* bary = nullptr);
+
+} // namespace vdb_isofit

@@ -1,0 +1,217 @@
+/// @file topology_fit.cpp
+/// The topology-exact fit over a base map (topology_fit.h).
+
+#include "vdb_isofit/topology_fit.h"
+
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/project.h"
+#include "vdb_isofit/refine.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace vdb_isofit {
+
+namespace {
+
+/// Base triangles each vertex descends from (the base triangles of its incident leaf triangles), CSR.
+struct VertexPatches
+{
+    std::vector<int> offset, list;
+    void build(const Hierarchy& h)
+    {
+        const Mesh& m = h.mesh();
+        std::vector<std::pair<int, int>> pairs;
+        pairs.reserve(m.triangles.size() * 3);
+        for (size_t t = 0; t < m.triangles.size(); ++t) {
+            const int b = h.baseTriangle(int(t));
+            for (int v : m.triangles[t]) pairs.emplace_back(v, b);
+        }
+        std::sort(pairs.begin(), pairs.end());
+        pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+        offset.assign(m.vertexCount() + 1, 0);
+        for (const auto& p : pairs) ++offset[p.first + 1];
+        for (size_t v = 0; v < m.vertexCount(); ++v) offset[v + 1] += offset[v];
+        list.resize(pairs.size());
+        for (size_t k = 0; k < pairs.size(); ++k) list[k] = pairs[k].second;
+    }
+};
+
+class Fitter
+{
+public:
+    Fitter(Hierarchy& h, const BaseMap& map, const LevelField& f0, const TopologyFitOptions& o, TopologyFitStats& st)
+        : h(h), map(map), f0(f0), o(o), st(st)
+    {
+        fineN.resize(map.fine.triangles.size());
+        for (size_t t = 0; t < fineN.size(); ++t) {
+            const Tri& c = map.fine.triangles[t];
+            const Vec3& a = map.fine.points[c[0]];
+            Vec3 n = (map.fine.points[c[1]] - a).cross(map.fine.points[c[2]] - a);
+            const double l = n.length();
+            fineN[t] = l > 0 ? n / l : n;
+        }
+    }
+
+    /// Place the listed vertices from the map (closest point on their patches), then snap onto S^0.
+    /// Positions are read from the current points and written after all are computed.
+    void place(const std::vector<int>& vertices)
+    {
+        std::vector<Vec3>& P = h.points();
+        std::vector<Vec3> out(vertices.size());
+        std::vector<unsigned char> onS0(vertices.size(), 0);
+        const double h0 = f0.voxelSize, maxMove = o.snapMaxVoxels * h0;
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, vertices.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+            const LevelField::Sampler smp(f0);
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                const int v = vertices[i];
+                int ft = -1;
+                const Vec3 q = closest_on_patches(map, vp.list.data() + vp.offset[v], vp.offset[v + 1] - vp.offset[v],
+                                                  P[v], &ft);
+                out[i] = q;
+                if (ft < 0) continue;
+                Vec3 x = q, g;
+                bool ok = false;
+                for (int k = 0; k < o.snapNewtonSteps; ++k) {
+                    const double f = smp.phiAndGradient(x, g);
+                    const double g2 = g.lengthSqr();
+                    if (!(g2 > 0)) break;
+                    x -= (f / g2) * g;
+                    if ((x - q).length() > maxMove) break;
+                    if (std::abs(f) / std::sqrt(g2) < 1e-4 * h0) { ok = true; break; }
+                }
+                if (!ok) {
+                    const double f = smp.phiAndGradient(x, g);
+                    const double gl = g.length();
+                    ok = gl > 0 && std::abs(f) / gl < 1e-3 * h0 && (x - q).length() <= maxMove;
+                }
+                // the snap must end on a surface facing the patch's way (not the other sheet of a gap)
+                if (ok) {
+                    smp.phiAndGradient(x, g);
+                    ok = g.dot(fineN[ft]) > 0.3 * g.length();
+                }
+                if (ok) {
+                    out[i] = x;
+                    onS0[i] = 1;
+                }
+            }
+        });
+        size_t snapped = 0;
+        for (size_t i = 0; i < vertices.size(); ++i) {
+            P[vertices[i]] = out[i];
+            snapped += onS0[i];
+        }
+        st.placed += vertices.size();
+        st.snapped += snapped;
+        st.snapRefused += vertices.size() - snapped;
+        lastRefused = vertices.size() - snapped;
+    }
+
+    void placeAll()
+    {
+        std::vector<int> all(h.mesh().vertexCount());
+        for (size_t v = 0; v < all.size(); ++v) all[v] = int(v);
+        place(all);
+        st.lastRefused = lastRefused;
+    }
+
+    void relaxRounds()
+    {
+        for (int r = 0; r < o.relaxRounds; ++r) {
+            const Mesh& m = h.mesh();
+            const std::vector<Vec3> before = h.points();
+            const Adjacency adj = Adjacency::build(m);
+            relax(m, adj, h.points(), o.relaxation);
+            placeAll();
+            st.undone += undo_flips(m, h.points(), before);
+        }
+    }
+
+    void afterSplit()
+    {
+        vp.build(h);
+        const std::vector<Vec3> before = h.points();
+        place(h.newVertices());
+        st.undone += undo_flips(h.mesh(), h.points(), before);
+        require_valid(h.mesh(), "topology_fit: after refinement", ValidateOptions{0.0, 180.0, false});
+    }
+
+    void run()
+    {
+        vp.build(h);
+        placeAll();
+        for (int s = 0; s < o.uniformSteps; ++s) {
+            if (h.mesh().triangleCount() * 4 > o.maxTriangles) break;
+            h.splitAll();
+            afterSplit();
+            ++st.uniformSteps;
+        }
+        relaxRounds();
+        st.stopReason = "adaptive round limit reached";
+        RefineOptions ro;
+        ro.epsilon = o.epsilon;
+        ro.minEdge = o.minEdge;
+        for (int k = 0; k < o.adaptiveRounds; ++k) {
+            std::vector<int> marked = mark_for_refinement(h.mesh(), f0, ro);
+            st.marked = marked.size();
+            if (marked.empty()) {
+                st.stopReason = "no triangle exceeds epsilon";
+                break;
+            }
+            const size_t T = h.mesh().triangleCount();
+            bool limited = false;
+            if (T + 6 * marked.size() > o.maxTriangles) {
+                if (T + 6 * 16 > o.maxTriangles) {
+                    st.stopReason = "triangle limit reached";
+                    break;
+                }
+                marked = worst_marked(h.mesh(), f0, marked, (o.maxTriangles - T) / 6);
+                limited = true;
+            }
+            h.split(marked);
+            afterSplit();
+            relaxRounds();
+            ++st.adaptiveRounds;
+            if (limited) {
+                st.stopReason = "triangle limit reached";
+                break;
+            }
+        }
+        if (o.relaxRounds == 0) placeAll();
+        st.marked = mark_for_refinement(h.mesh(), f0, ro).size();
+    }
+
+private:
+    Hierarchy& h;
+    const BaseMap& map;
+    const LevelField& f0;
+    const TopologyFitOptions& o;
+    TopologyFitStats& st;
+    VertexPatches vp;
+    std::vector<Vec3> fineN;
+    size_t lastRefused = 0;
+};
+
+} // namespace
+
+TopologyFitStats topology_fit(Hierarchy& h, const BaseMap& map, const LevelField& f0, const TopologyFitOptions& o)
+{
+    const auto start = std::chrono::steady_clock::now();
+    if (!(o.epsilon > 0) || !(o.minEdge >= 0) || o.uniformSteps < 0 || o.adaptiveRounds < 0 || o.relaxRounds < 0 ||
+        o.maxTriangles < 1 || !(o.snapMaxVoxels > 0) || o.snapNewtonSteps < 1)
+        throw OptionError("topology_fit: need epsilon > 0, minEdge >= 0, uniformSteps, adaptiveRounds and relaxRounds "
+                          ">= 0, maxTriangles >= 1, snapMaxVoxels > 0, snapNewtonSteps >= 1");
+    if (h.baseMesh().triangleCount() != map.base.triangleCount())
+        throw InternalError("topology_fit: the hierarchy is not built on the map's base mesh (a bug)");
+    TopologyFitStats st;
+    Fitter f(h, map, f0, o, st);
+    f.run();
+    st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return st;
+}
+
+} // namespace vdb_isofit

@@ -1,0 +1,61 @@
+#pragma once
+/// @file topology_fit.h
+/// The topology-exact coarse-to-fine fit (beyond the paper): where max dilation changes the topology of
+/// the coarse levels (scans: sulci, handles, narrow gaps) or fills concavities the paper's projection never
+/// recovers, the hierarchy is built over a base mesh of the level-0 surface itself (base_map.h) instead of
+/// one of a coarse level, and every vertex is placed from the map rather than by a ray search on a surface
+/// of another shape.
+///
+///   base map of the level-0 marching-cubes mesh (link-condition collapses: its components and genus)
+///   -> uniform red 1-to-4 steps -> adaptive red-green passes (|d^0| > epsilon at a face sample)
+///   each new vertex: the closest point of the fine mesh on the patches of the base triangles it descends
+///   from (so on the right sheet), then snapped onto S^0 by Newton steps on phi^0 only when the snap stays
+///   within snapMaxVoxels and ends on a surface facing the patch's way;
+///   after each refinement: rounds of tangential relaxation (relax.h) and the same placement, moves that
+///   turn a triangle over undone.
+/// The output is semi-regular (the base, refined by the red-green hierarchy of hierarchy.h), has the base's
+/// topology (refinement and vertex moves never change it), and every vertex is on S^0 or on the fine mesh.
+/// Parallel per vertex into a buffer, serial splits: the same output for any thread count.
+
+#include "vdb_isofit/base_map.h"
+#include "vdb_isofit/field.h"
+#include "vdb_isofit/hierarchy.h"
+#include "vdb_isofit/relax.h"
+
+#include <cstddef>
+
+namespace vdb_isofit {
+
+struct TopologyFitOptions
+{
+    double epsilon = 0.0;        ///< refinement tolerance on |d^0| at face samples, world units; > 0
+    double minEdge = 0.0;        ///< world units, >= 0: triangles of mean edge < 2 minEdge are not split
+    int uniformSteps = 2;        ///< red 1-to-4 steps of the whole base, >= 0 (each multiplies by 4)
+    int adaptiveRounds = 2;      ///< adaptive red-green passes after them, >= 0
+    int relaxRounds = 3;         ///< (relax, place) rounds after the uniform steps and each adaptive pass, >= 0
+    size_t maxTriangles = 20000000; ///< no pass makes the leaf mesh exceed this (it refines the worst first), >= 1
+    double snapMaxVoxels = 1.0;  ///< a snap onto S^0 moves a point at most this far, voxels of level 0; > 0
+    int snapNewtonSteps = 5;     ///< Newton steps of the snap, >= 1
+    RelaxOptions relaxation;     ///< relax.h
+};
+
+struct TopologyFitStats
+{
+    int uniformSteps = 0;         ///< done
+    int adaptiveRounds = 0;       ///< done
+    size_t placed = 0;            ///< vertex placements (all rounds)
+    size_t snapped = 0;           ///< of which ended on S^0
+    size_t snapRefused = 0;       ///< of which stayed on the fine mesh (no snap within the bound)
+    size_t lastRefused = 0;       ///< vertices of the output not on S^0 (their snap was refused)
+    size_t undone = 0;            ///< vertex moves undone because they turned a triangle over
+    size_t marked = 0;            ///< triangles above epsilon in the last marking
+    std::string stopReason;       ///< why the adaptive passes stopped
+    double seconds = 0.0;
+};
+
+/// Fit `hierarchy` (built on map.base) to S^0 of `level0` (see the file comment). Throws OptionError on bad
+/// options, InternalError if a mutation breaks the mesh.
+TopologyFitStats topology_fit(Hierarchy& hierarchy, const BaseMap& map, const LevelField& level0,
+                              const TopologyFitOptions& options = {});
+
+} // namespace vdb_isofit

@@ -1,0 +1,180 @@
+// The topology path (base_map.h, topology_fit.h; issue 8 item 2): analytic volumes whose coarse levels
+// close a handle or merge parts (a torus with a thin hole, two spheres 2 voxels apart, a thin-walled
+// perforated shell) at voxel sizes 0.005, 1 and 3.7. The output must have exactly the topology of
+// full-resolution marching cubes, be closed, manifold, oriented outward, without folds, within the error
+// bounds, and the same for 1 and 2 threads.
+#include "helpers.h"
+
+#include "vdb_isofit/base_map.h"
+#include "vdb_isofit/base_mesh.h"
+#include "vdb_isofit/fit.h"
+#include "vdb_isofit/volume.h"
+
+#include <catch2/catch.hpp>
+#include <tbb/global_control.h>
+
+#include <cmath>
+
+using namespace vdb_isofit;
+using namespace vdb_isofit::test;
+
+namespace {
+
+/// Torus whose hole is `holeVoxels` across (major - minor = holeVoxels / 2 voxels): max dilation closes it.
+TestShape thin_hole_torus(double h, double holeVoxels)
+{
+    const double minor = 7.0 * h, major = minor + 0.5 * holeVoxels * h;
+    TestShape s = torus_shape(major, minor);
+    s.name = "thin-hole torus";
+    return s;
+}
+
+/// Two spheres of radius 8 voxels whose surfaces are `gapVoxels` apart: max dilation merges them.
+TestShape two_spheres(double h, double gapVoxels)
+{
+    const double r = 8.0 * h, c = r + 0.5 * gapVoxels * h;
+    TestShape s;
+    s.name = "two spheres";
+    s.sdf = [r, c](const Vec3& p) {
+        return std::min((p - Vec3(-c, 0, 0)).length() - r, (p - Vec3(c, 0, 0)).length() - r);
+    };
+    s.bounds = openvdb::BBoxd(Vec3(-c - r, -r, -r), Vec3(c + r, r, r));
+    s.components = 2;
+    s.eulerCharacteristic = 4;
+    return s;
+}
+
+/// A spherical shell (outer radius 14 voxels, wall 3 voxels) pierced by `holes` cylindrical holes of radius
+/// 2 voxels along the axes: one surface of genus holes - 1 (each hole joins the outer and the inner surface;
+/// the first makes one sphere of the two, every further one adds a handle).
+TestShape perforated_shell(double h)
+{
+    const double outer = 14.0 * h, inner = 11.0 * h, hole = 2.0 * h;
+    TestShape s;
+    s.name = "perforated shell";
+    s.sdf = [=](const Vec3& p) {
+        const double r = p.length();
+        const double shell = std::max(r - outer, inner - r);
+        // holes along +-x, +-y, +-z: cylinders around the three axes
+        const double cx = std::hypot(p[1], p[2]) - hole, cy = std::hypot(p[0], p[2]) - hole,
+                     cz = std::hypot(p[0], p[1]) - hole;
+        return std::max(shell, -std::min({cx, cy, cz}));
+    };
+    s.bounds = openvdb::BBoxd(Vec3(-outer), Vec3(outer));
+    s.components = 1;
+    s.eulerCharacteristic = 2 - 2 * 5; // 6 holes: genus 5
+    return s;
+}
+
+MeshTopology mc_topology(const Volume& vol)
+{
+    return mesh_topology(extract_base_mesh(*vol.phi));
+}
+
+void check_case(const TestShape& shape, double h, bool fog)
+{
+    auto grid = fog ? make_fog_grid(shape, h) : make_level_set_grid(shape, h);
+    const Volume vol = make_volume(grid);
+    const FitResult r = extract(vol);
+    const Mesh& m = r.mesh;
+    const FitStats& st = r.stats;
+    INFO(shape.name << (fog ? " (fog)" : " (level set)") << ", voxel " << h << ": " << m.triangleCount()
+                    << " triangles, base " << st.baseTriangles << ", path " << st.path << " (" << st.pathReason
+                    << "), levels " << st.levels << ", max error " << st.error.maxVoxels << " voxels, mean "
+                    << st.error.meanVoxels);
+    // these shapes are exactly what the guard refuses: the auto path takes the topology route
+    CHECK(st.path == "topology");
+    const ValidationReport rep = validate(m);
+    INFO(rep.message);
+    CHECK(rep.ok()); // closed, manifold, oriented, no degenerate or folded (> 170 deg) triangles
+    CHECK(enclosed_volume(m) > 0.0);
+    const MeshTopology mc = mc_topology(vol);
+    const MeshTopology topo = mesh_topology(m);
+    CHECK(mc.components == shape.components);
+    CHECK(mc.euler == shape.eulerCharacteristic);
+    CHECK(topo.components == mc.components);
+    CHECK(topo.euler == mc.euler);
+    // semi-regular: far fewer base triangles than marching cubes, refined by 1-to-4 splits
+    CHECK(st.baseTriangles * 8 < st.baseTrianglesRaw);
+    CHECK(st.maxRefinementLevel >= 2);
+    // error against S^0 (face samples) and against the analytic surface (vertices)
+    CHECK(st.error.maxVoxels <= 1.0);
+    CHECK(st.error.meanVoxels <= 0.1);
+    double analytic = 0.0;
+    for (const Vec3& p : m.points) analytic = std::max(analytic, std::abs(shape.sdf(p)) / h);
+    CHECK(analytic < 1.0);
+    CHECK(st.offSurfaceVertices * 100 <= m.vertexCount()); // at most 1% left on the MC mesh, not on S^0
+}
+
+} // namespace
+
+TEST_CASE("topology path: thin-hole torus keeps its handle", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) check_case(thin_hole_torus(h, 3.0), h, h != 1.0);
+}
+
+TEST_CASE("topology path: two spheres 2 voxels apart stay two", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) check_case(two_spheres(h, 2.0), h, h == 1.0);
+}
+
+TEST_CASE("topology path: perforated thin-walled shell keeps its genus", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) check_case(perforated_shell(h), h, h != 3.7);
+}
+
+TEST_CASE("topology path: the same output for 1 and 2 threads", "[topology_fit]")
+{
+    const TestShape shape = perforated_shell(1.0);
+    const Volume vol = make_volume(make_fog_grid(shape, 1.0));
+    ExtractOptions o;
+    o.path = FitPath::Topology;
+    FitResult a, b;
+    {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
+        a = extract(vol, o);
+    }
+    {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
+        b = extract(vol, o);
+    }
+    CHECK(a.mesh.points == b.mesh.points);
+    CHECK(a.mesh.triangles == b.mesh.triangles);
+    CHECK(a.baseMesh.triangles == b.baseMesh.triangles);
+}
+
+TEST_CASE("base map: every fine vertex over a base triangle that faces its way, topology kept", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = two_spheres(h, 2.0);
+        const Volume vol = make_volume(make_level_set_grid(shape, h));
+        const Mesh fine = extract_base_mesh(*vol.phi);
+        BaseMapOptions o;
+        o.voxelSize = h;
+        BaseMapStats st;
+        const BaseMap map = build_base_map(fine, o, &st);
+        INFO("voxel " << h << ": " << st.fineTriangles << " -> " << st.baseTriangles);
+        CHECK(validate(map.base, ValidateOptions{0.0, 180.0, false}).ok());
+        const MeshTopology a = mesh_topology(fine), b = mesh_topology(map.base);
+        CHECK(a.components == b.components);
+        CHECK(a.euler == b.euler);
+        CHECK(st.baseTriangles * 20 < st.fineTriangles);
+        CHECK(st.maxAssignedDistance <= o.maxErrorVoxels * h * (1 + 1e-12));
+        // the map: barycentric coordinates are a partition of one; every patch is non-empty; the assigned
+        // base triangle of every fine vertex faces within the normal bound of the fine surface there
+        for (size_t v = 0; v < fine.vertexCount(); ++v) {
+            const auto& w = map.fineBary[v];
+            CHECK(map.fineFace[v] >= 0);
+            CHECK(std::abs(w[0] + w[1] + w[2] - 1.0) < 1e-9);
+        }
+        for (size_t T = 0; T < map.base.triangleCount(); ++T) CHECK(map.patchOffset[T + 1] > map.patchOffset[T]);
+        // a point on a base triangle maps to a point of its patch within the error bound
+        for (size_t T = 0; T < map.base.triangleCount(); T += 7) {
+            const Tri& t = map.base.triangles[T];
+            const Vec3 c = (map.base.points[t[0]] + map.base.points[t[1]] + map.base.points[t[2]]) / 3.0;
+            const int tri = int(T);
+            const Vec3 q = closest_on_patches(map, &tri, 1, c);
+            CHECK((q - c).length() <= 3.0 * o.maxErrorVoxels * h);
+        }
+    }
+}
