@@ -94,7 +94,7 @@ class Simplifier
 {
 public:
     Simplifier(const Mesh& fine, const BaseMapOptions& o, BaseMapStats& st)
-        : P(fine.points), T(fine.triangles), opt(o), stats(st)
+        : P0(fine.points), P(fine.points), T(fine.triangles), fineTris(fine.triangles), opt(o), stats(st)
     {
         const size_t nv = P.size(), nt = T.size();
         triAlive.assign(nt, 1);
@@ -105,6 +105,7 @@ public:
                 vt[c].push_back(int(t));
                 vertAlive[c] = 1;
             }
+        fineVT = vt;
         faceVerts.assign(nt, {});
         fineFace.assign(nv, -1);
         fineN.assign(nv, Vec3(0.0));
@@ -221,7 +222,7 @@ public:
             for (size_t k = 0; k < mod.size(); ++k) {
                 if (fineN[x].dot(modN[k]) < cosNormal) continue;
                 const Tri& n = modTri[k];
-                const double d = (closest_point_on_triangle(P[x], P[n[0]], P[n[1]], P[n[2]]) - P[x]).lengthSqr();
+                const double d = (closest_point_on_triangle(P0[x], P[n[0]], P[n[1]], P[n[2]]) - P0[x]).lengthSqr();
                 if (d < best) {
                     best = d;
                     bestK = int(k);
@@ -303,7 +304,7 @@ public:
             for (int k = 0; k < 2; ++k) {
                 if (fineN[x].dot(mn[k]) < cosNormal) continue;
                 const Tri& n = *nt[k];
-                const double d = (closest_point_on_triangle(P[x], P[n[0]], P[n[1]], P[n[2]]) - P[x]).lengthSqr();
+                const double d = (closest_point_on_triangle(P0[x], P[n[0]], P[n[1]], P[n[2]]) - P0[x]).lengthSqr();
                 if (d < best) { best = d; bestK = k; }
             }
             if (bestK < 0 || best > maxErr2) return false;
@@ -324,6 +325,79 @@ public:
             fineFace[cand[i]] = assign[i];
         }
         ++stats.flips;
+        return true;
+    }
+
+    /// Move base vertex v towards the centroid of its neighbours, tangentially, onto the nearest point of
+    /// the fine surface under its fan; kept only when the fan's worst angle improves, no triangle turns
+    /// beyond the bound and every fine vertex over the fan still finds a base triangle facing its way.
+    bool smooth(int v, double damping)
+    {
+        neighbours(v, nv);
+        Vec3 c(0.0), n(0.0);
+        for (int w : nv) c += P[w];
+        c /= double(nv.size());
+        for (int t : vt[v]) n += normal(t);
+        const double ln = n.length();
+        if (!(ln > 0)) return false;
+        n /= ln;
+        Vec3 d = c - P[v];
+        d -= n * n.dot(d);
+        const Vec3 x = P[v] + d * damping;
+        // the fine surface under the fan: fine triangles of v and of the fine vertices over its triangles
+        cand.clear();
+        cand.push_back(v);
+        for (int t : vt[v]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        double best = std::numeric_limits<double>::infinity();
+        Vec3 q = x;
+        for (int f : cand)
+            for (int ft : fineVT[f]) {
+                const Tri& ct = fineTris[ft];
+                const Vec3 y = closest_point_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
+                const double dd = (y - x).lengthSqr();
+                if (dd < best) { best = dd; q = y; }
+            }
+        double oldWorst = -1.0, newWorst = -1.0; // largest cosine = smallest angle
+        modN.clear();
+        for (int t : vt[v]) {
+            const Tri& ct = T[t];
+            Vec3 a[3];
+            for (int i = 0; i < 3; ++i) a[i] = ct[i] == v ? q : P[ct[i]];
+            const Vec3 nn = (a[1] - a[0]).cross(a[2] - a[0]);
+            const Vec3 no = normal(t);
+            const double l1 = nn.length(), l0 = no.length();
+            if (!(l1 * l1 > minArea2) || nn.dot(no) < cosTurn * l1 * l0) return false;
+            oldWorst = std::max(oldWorst, min_angle_cos_max(P[ct[0]], P[ct[1]], P[ct[2]]));
+            newWorst = std::max(newWorst, min_angle_cos_max(a[0], a[1], a[2]));
+            modN.push_back(nn / l1);
+        }
+        if (newWorst >= oldWorst) return false;
+        assign.resize(cand.size());
+        double farthest = 0.0;
+        for (size_t i = 0; i < cand.size(); ++i) {
+            const int f = cand[i];
+            double bd = std::numeric_limits<double>::infinity();
+            int bk = -1;
+            for (size_t k = 0; k < vt[v].size(); ++k) {
+                if (fineN[f].dot(modN[k]) < cosNormal) continue;
+                const Tri& ct = T[vt[v][k]];
+                Vec3 a[3];
+                for (int j = 0; j < 3; ++j) a[j] = ct[j] == v ? q : P[ct[j]];
+                const double dd = (closest_point_on_triangle(P0[f], a[0], a[1], a[2]) - P0[f]).lengthSqr();
+                if (dd < bd) { bd = dd; bk = int(k); }
+            }
+            if (bk < 0 || bd > maxErr2) return false;
+            assign[i] = vt[v][bk];
+            farthest = std::max(farthest, bd);
+        }
+        maxAssigned2 = std::max(maxAssigned2, farthest);
+        for (int t : vt[v]) faceVerts[t].clear();
+        P[v] = q;
+        for (size_t i = 0; i < cand.size(); ++i) {
+            faceVerts[assign[i]].push_back(cand[i]);
+            fineFace[cand[i]] = assign[i];
+        }
+        ++stats.smoothed;
         return true;
     }
 
@@ -353,9 +427,9 @@ public:
             }
             if (stats.collapses == before) break;
         }
-        for (int r = 0; r < opt.flipRounds; ++r) {
+        for (int r = 0; r < std::max(opt.flipRounds, opt.smoothRounds); ++r) {
             size_t flips = 0;
-            for (size_t t = 0; t < T.size(); ++t) {
+            for (size_t t = 0; t < T.size() && r < opt.flipRounds; ++t) {
                 if (!triAlive[t]) continue;
                 for (int i = 0; i < 3; ++i) {
                     const int a = T[t][i], b = T[t][(i + 1) % 3];
@@ -365,12 +439,19 @@ public:
                     }
                 }
             }
-            if (flips == 0) break;
+            size_t moved = 0;
+            if (r < opt.smoothRounds)
+                for (size_t v = 0; v < P.size(); ++v)
+                    if (vertAlive[v] && smooth(int(v), 0.5)) ++moved;
+            if (flips == 0 && moved == 0) break;
         }
     }
 
-    const std::vector<Vec3>& P;
+    const std::vector<Vec3>& P0; ///< fine vertex positions
+    std::vector<Vec3> P;         ///< positions of the current mesh (base vertices move when smoothed)
     std::vector<Tri> T;
+    std::vector<std::vector<int>> fineVT; ///< fine triangles of each fine vertex
+    const std::vector<Tri>& fineTris;     ///< the fine triangles
     std::vector<char> triAlive, vertAlive;
     std::vector<std::vector<int>> vt, faceVerts;
     std::vector<int> fineFace;
@@ -395,9 +476,9 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     if (!(o.voxelSize > 0) || !(o.trianglesPerBase >= 1) || !(o.maxEdgeVoxels > 0) || !(o.maxErrorVoxels > 0) ||
         !(o.maxNormalDeviationDegrees > 0 && o.maxNormalDeviationDegrees <= 180) ||
         !(o.maxTurnDegrees > 0 && o.maxTurnDegrees <= 180) || !(o.minAngleDegrees >= 0 && o.minAngleDegrees <= 60) ||
-        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0)
+        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0)
         throw OptionError("build_base_map: need voxelSize > 0, trianglesPerBase >= 1, maxEdgeVoxels > 0, "
-                          "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds >= 0");
+                          "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds and smoothRounds >= 0");
     const ValidationReport rep = validate(fine, ValidateOptions{0.0, 180.0, false});
     if (!rep.ok()) throw InputError("build_base_map: the fine mesh must be closed, manifold and oriented: " + rep.message);
     BaseMapStats st;
@@ -415,7 +496,7 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
         if (s.vertAlive[v]) {
             vIndex[v] = int(map.baseVertexFine.size());
             map.baseVertexFine.push_back(int(v));
-            map.base.points.push_back(fine.points[v]);
+            map.base.points.push_back(s.P[v]);
         }
     for (size_t t = 0; t < s.T.size(); ++t)
         if (s.triAlive[t]) {
@@ -428,7 +509,7 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     map.fineFace.assign(nv, -1);
     map.fineBary.assign(nv, {0, 0, 0});
     for (size_t v = 0; v < nv; ++v) {
-        if (s.vertAlive[v]) {
+        if (s.vertAlive[v] && s.fineFace[v] < 0) {
             const int t = s.vt[v].front();
             map.fineFace[v] = tIndex[t];
             for (int i = 0; i < 3; ++i) map.fineBary[v][i] = s.T[t][i] == int(v) ? 1.0 : 0.0;
@@ -436,8 +517,7 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
             const int t = s.fineFace[v];
             map.fineFace[v] = tIndex[t];
             const Tri& c = s.T[t];
-            closest_point_on_triangle(fine.points[v], fine.points[c[0]], fine.points[c[1]], fine.points[c[2]],
-                                      &map.fineBary[v]);
+            closest_point_on_triangle(fine.points[v], s.P[c[0]], s.P[c[1]], s.P[c[2]], &map.fineBary[v]);
         }
     }
     // patches: a fine triangle belongs to the base triangles of its corners (all of a base vertex's fan)
@@ -449,9 +529,8 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
         for (int c : fine.triangles[f]) {
             if (s.vertAlive[c]) {
                 for (int t : s.vt[c]) sets.push_back(tIndex[t]);
-            } else if (s.fineFace[c] >= 0) {
-                sets.push_back(tIndex[s.fineFace[c]]);
             }
+            if (s.fineFace[c] >= 0) sets.push_back(tIndex[s.fineFace[c]]);
         }
         std::sort(sets.begin(), sets.end());
         sets.erase(std::unique(sets.begin(), sets.end()), sets.end());

@@ -5,7 +5,7 @@
 /// Parameterization of Surfaces"), for a fit that must keep the fine surface's topology (topology_fit.h).
 ///
 /// The fine mesh (the level-0 marching-cubes surface) is simplified by half-edge collapses u -> v (v keeps
-/// its position, so every base vertex is a fine vertex). A collapse is refused when it breaks the link
+/// its position, a fine vertex). A collapse is refused when it breaks the link
 /// condition (the two endpoints share exactly the two opposite vertices, so the components and the genus are
 /// kept exactly), would turn or fold a triangle, or would leave a fine vertex of the touched region with no
 /// new triangle near it: every fine vertex is assigned to one base triangle, the one of the new fan whose
@@ -22,6 +22,8 @@
 /// patch, which cannot be on another sheet.
 ///
 /// Units: world units for positions; option lengths in voxels of the fine mesh's level (voxelSize).
+/// Then edge flips towards valence 6 and tangential smoothing of the base vertices on the fine surface
+/// (each kept only when the map stays valid), for the shape of the refined output.
 /// Serial, fixed order (edge length, then vertex indices): deterministic. Cost O(F log F) for the queue plus
 /// about 36 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles).
 
@@ -48,12 +50,15 @@ struct BaseMapOptions
     int maxValence = 10;                  ///< the kept vertex has at most this many neighbours (>= 4)
     int passes = 3;                       ///< sweeps over all edges (a refused edge is retried next sweep), >= 1
     int flipRounds = 3;                   ///< valence-improving edge flips of the base after collapsing, >= 0
+    /// tangential smoothing rounds of the base after collapsing: a base vertex moves towards its neighbours'
+    /// centroid onto the fine surface when that widens its fan's smallest angle and keeps the map, >= 0
+    int smoothRounds = 4;
 };
 
 struct BaseMapStats
 {
     size_t fineTriangles = 0, baseTriangles = 0, baseVertices = 0;
-    size_t collapses = 0, flips = 0;
+    size_t collapses = 0, flips = 0, smoothed = 0;
     size_t rejectedLink = 0;    ///< link condition or valence
     size_t rejectedShape = 0;   ///< turn, fold, small angle, long edge
     size_t rejectedMap = 0;     ///< a fine vertex would be too far from (or facing away from) the base
@@ -65,9 +70,10 @@ struct BaseMapStats
 struct BaseMap
 {
     Mesh fine;                             ///< the fine surface (as given)
-    Mesh base;                             ///< closed, manifold, oriented; vertices are fine vertices
+    Mesh base;                             ///< closed, manifold, oriented; vertices on the fine mesh
     std::vector<int> baseVertexFine;       ///< fine vertex index of each base vertex
-    std::vector<int> fineFace;             ///< base triangle of each fine vertex (its own fan's first for base vertices)
+    std::vector<int> fineFace;             ///< base triangle of each fine vertex (for a base vertex not moved by
+                                           ///< smoothing, the first of its fan)
     std::vector<std::array<double, 3>> fineBary; ///< barycentric coordinates of the fine vertex's closest
                                            ///< point in its base triangle
     std::vector<int> patchOffset;          ///< CSR over base triangles: patch of T = patchTris[offset[T]..offset[T+1])
@@ -75,7 +81,8 @@ struct BaseMap
 };
 
 /// Build the base mesh and map from a closed, manifold, oriented fine mesh (throws InputError otherwise,
-/// OptionError for options out of range). The base has the fine mesh's components and genus.
+/// OptionError for options out of range). The base has the fine mesh's components and genus; its vertices
+/// lie on the fine mesh.
 BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& options = {}, BaseMapStats* stats = nullptr);
 
 /// Closest point to p on the union of the patches of the listed base triangles (world units). Writes the
