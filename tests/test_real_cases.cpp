@@ -102,12 +102,14 @@ TEST_CASE("real cases: a guard-limited pyramid gets a coarsened base mesh with l
     const Volume vol = make_volume(make_level_set_grid(test::torus_shape(14.0, 12.75), 1.0));
     ExtractOptions o;
     o.coarsenGuardedBase = true;
+    o.path = FitPath::Paper; // the paper path's guarded coarsening (Auto would take the topology path here)
     const bool fitted = GENERATE(false, true);
     o.guardedFit = fitted;
     auto run = [&](int threads, bool coarsen) {
         tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
         ExtractOptions oo = o;
         oo.coarsenGuardedBase = coarsen;
+        oo.path = FitPath::Paper;
         return extract(vol, oo);
     };
     const FitResult r = run(2, true);
