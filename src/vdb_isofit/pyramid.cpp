@@ -168,7 +168,9 @@ SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const Pyram
     tbb::parallel_sort(edges.begin(), edges.end());
     edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
 
-    // Per component: V, E, F, area (index units, scaled by h^2: voxels are cubic), bounds.
+    // Per component: V, E, F, area and bounds. volumeToMesh returns points in phi's WORLD space (it applies
+    // the grid's transform), so the boxes are world boxes as they are and the areas world areas; the speck
+    // threshold converts them to voxels^2 of this level (voxels are cubic downstream, volume.h).
     std::vector<int> compOf(points.size(), -1);
     std::vector<int> V, E, F;
     std::vector<double> area;
@@ -208,13 +210,12 @@ SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const Pyram
         ++F[c];
         area[c] += tri_area(q[0], q[1], q[2]) + tri_area(q[0], q[2], q[3]);
     }
-    // Index units -> world units: thresholds compare areas in voxels^2 of this level.
-    const double h = phi.voxelSize()[0];
     // Significant = at least speckAreaFraction of the whole surface (the benchmark's 0.1% rule) and at
-    // least speckMinArea; the largest component always counts.
+    // least speckMinArea voxels^2 of this level; the largest component always counts.
+    const double h = phi.voxelSize()[0];
     const double maxArea = *std::max_element(area.begin(), area.end());
     const double totalArea = std::accumulate(area.begin(), area.end(), 0.0);
-    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea);
+    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea * h * h);
     for (size_t c = 0; c < V.size(); ++c) {
         if (area[c] < minArea && area[c] < maxArea) {
             ++topo.specks;
@@ -222,12 +223,8 @@ SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const Pyram
         }
         ++topo.components;
         topo.eulerCharacteristic += V[c] - E[c] + F[c];
-        const openvdb::BBoxd& b = box[c];
-        for (int k = 0; k < 8; ++k)
-            topo.bounds.expand(phi.transform().indexToWorld(openvdb::Vec3d(
-                (k & 1) ? b.max()[0] : b.min()[0], (k & 2) ? b.max()[1] : b.min()[1], (k & 4) ? b.max()[2] : b.min()[2])));
+        topo.bounds.expand(box[c]);  // already world (see above): no second indexToWorld
     }
-    (void)h;
     return topo;
 }
 
