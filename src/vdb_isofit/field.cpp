@@ -89,21 +89,26 @@ inline float trilinear(const AccT& acc, LevelField::Sampler::LeafCache& cache, c
     return value;
 }
 
-/// Local signed distance to {phi = 0} near world (see the file comment); foot receives the surface foot.
-double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& foot)
+/// Local signed distance to {phi = 0} near world (see the file comment); foot receives the surface foot,
+/// `reached` (optional) whether the walk reached {phi = 0} within maxWalk (world units).
+double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& foot, double maxWalk,
+                      bool* reached = nullptr)
 {
     const LevelField& field = smp.field();
     const double h = field.voxelSize;
     // Steps are limited to one voxel and the walk to maxWalk: the estimate is meant for points near S^l
     // (the fit keeps vertices within ~2 voxels); beyond that it only needs the right sign and to be "far"
     // (the caller clamps it to the band).
-    const double maxStep = h;
-    const double maxWalk = field.bandWidth > 0 ? field.bandWidth + h : 4.0 * h;
+    const double maxStep = std::min(h, maxWalk);
     const double tol = 1e-5 * h;
+    if (reached) *reached = false;
     foot = world;
     Vec3 g0;
     const double phi0 = smp.phiAndGradient(world, g0); // g0: the first Newton step's gradient, one fetch
-    if (phi0 == 0.0) return 0.0;
+    if (phi0 == 0.0) {
+        if (reached) *reached = true;
+        return 0.0;
+    }
     const bool inside = phi0 < 0.0;
     const double sign = inside ? -1.0 : 1.0;
     auto sameSide = [inside](double f) { return f != 0.0 && (f < 0.0) == inside; };
@@ -157,6 +162,7 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     }
     foot = q;
     const double walked = (q - world).length();
+    if (reached) *reached = converged && walked <= maxWalk;
     if (converged) return sign * walked;
     // No surface within reach (or a flat field): report "at least this far" along the last gradient.
     const Vec3 g = smp.phiGradient(q);
@@ -165,7 +171,20 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     return sign * std::min(walked + rest, maxWalk);
 }
 
+/// The walk of the distance estimate: the band plus a voxel (4 voxels without a band).
+double default_walk(const LevelField& field)
+{
+    return field.bandWidth > 0 ? field.bandWidth + field.voxelSize : 4.0 * field.voxelSize;
+}
+
 } // namespace
+
+bool LevelField::Sampler::surfaceFoot(const Vec3& world, double maxWalk, Vec3& foot) const
+{
+    bool reached = false;
+    local_distance(*this, world, foot, maxWalk, &reached);
+    return reached;
+}
 
 LevelField::Sampler::Sampler(const LevelField& field)
     : mField(&field)
@@ -210,7 +229,7 @@ double LevelField::Sampler::distance(const Vec3& world) const
         return band > 0 ? std::clamp(d, -band, band) : d;
     }
     Vec3 foot;
-    const double d = local_distance(*this, world, foot);
+    const double d = local_distance(*this, world, foot, default_walk(*mField));
     return band > 0 ? std::clamp(d, -band, band) : d;
 }
 
@@ -225,7 +244,7 @@ Vec3 LevelField::Sampler::distanceGradient(const Vec3& world) const
         g = xform.baseMap()->applyIJT(gi, p);
     } else {
         Vec3 foot;
-        local_distance(*this, world, foot);
+        local_distance(*this, world, foot, default_walk(*mField));
         g = phiGradient(foot);
         if (g.lengthSqr() == 0.0) g = phiGradient(world);
     }

@@ -44,6 +44,11 @@ struct LevelField
         double distance(const Vec3& world) const;
         /// Gradient of d^l (unit length where defined; zero vector where it vanishes).
         Vec3 distanceGradient(const Vec3& world) const;
+        /// Nearest point of S^l by the local distance's walk (damped Newton steps along grad phi^l, each at
+        /// most one voxel of level l, then regula falsi on the bracketing step): true and the foot when it
+        /// reaches {phi^l = 0} within maxWalk (world units) of `world`; false (foot = where it stopped) on a
+        /// flat field or beyond maxWalk. Cost: a few stencil fetches.
+        bool surfaceFoot(const Vec3& world, double maxWalk, Vec3& foot) const;
 
         const LevelField& field() const { return *mField; }
 

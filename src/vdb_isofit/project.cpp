@@ -37,6 +37,7 @@ struct VertexResult
     signed char kase = -1; // 0..3 for (a)..(d); -1 not considered
     bool failed = false;
     bool fallback = false; // found only in the opposite direction
+    bool walked = false;   // placed by the nearest-point walk
 };
 
 /// March from p (where phi is fp) along dir (unit) up to tMax in steps dt; return true and the crossing in `out` when a
@@ -109,6 +110,7 @@ void ProjectStats::accumulate(const ProjectStats& o)
     for (int i = 0; i < 4; ++i) cases[i] += o.cases[i];
     curvatureNormals += o.curvatureNormals;
     oppositeDirection += o.oppositeDirection;
+    walked += o.walked;
     maxMove = std::max(maxMove, o.maxMove);
 }
 
@@ -122,6 +124,9 @@ void check_options(const ProjectOptions& o)
         throw OptionError("projection tolerance must be in (0, 0.01] voxels, got " +
                           std::to_string(o.toleranceVoxels));
     if (o.maxRefineIterations < 1) throw OptionError("projection iterations must be >= 1");
+    if (!(o.fallbackRadiusVoxels >= 0.0))
+        throw OptionError("projection fallback radius must be >= 0 voxels, got " +
+                          std::to_string(o.fallbackRadiusVoxels));
     if (!(o.normals.minCosToFaceNormal >= 0.0 && o.normals.minCosToFaceNormal <= 1.0))
         throw OptionError("normals.minCosToFaceNormal must be in [0, 1]");
     if (!(o.normals.minRelativeCurvature >= 0.0))
@@ -201,9 +206,10 @@ double first_order_distance(const LevelField::Sampler& sampler, const Vec3& p)
 
 ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& field,
                      std::vector<Vec3>& points, const ProjectOptions& options, const std::vector<int>* subset,
-                     std::vector<int>* failedVertices)
+                     std::vector<int>* failedVertices, std::vector<int>* walkedVertices)
 {
     if (failedVertices) failedVertices->clear();
+    if (walkedVertices) walkedVertices->clear();
     check_options(options);
     if (!field.phi) throw InternalError("project: level has no phi grid (a bug)");
     const size_t n = points.size();
@@ -214,6 +220,7 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
     const double dt = options.stepVoxels * h;
     const double tMax = options.maxDistanceVoxels * h;
     const double tol = options.toleranceVoxels * h;
+    const double radius = options.fallbackRadiusVoxels * h;
 
     const size_t m = subset ? subset->size() : n;
     std::vector<VertexResult> results(m);
@@ -257,6 +264,13 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
                 found = find_crossing(smp, p, f, -dir, !alongNormal, dt, tMax, tol, options.maxRefineIterations, q);
                 res.fallback = found;
             }
+            if (!found && radius > 0.0 && smp.surfaceFoot(p, radius, q)) {
+                // Second route (thin features): the nearest point of S^l, on a sheet facing the vertex's
+                // way; the walk's steps follow grad phi, so within the radius it stays on this side.
+                const Vec3 gq = smp.phiGradient(q);
+                found = gq.dot(nv) > 0.0;
+                res.walked = found;
+            }
             if (found) {
                 res.pos = q;
                 res.move = (q - p).length();
@@ -276,6 +290,10 @@ ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& f
         const VertexResult& res = results[i];
         if (res.kase >= 0) ++st.cases[int(res.kase)];
         if (res.fallback) ++st.oppositeDirection;
+        if (res.walked) {
+            ++st.walked;
+            if (walkedVertices) walkedVertices->push_back(int(v));
+        }
         if (res.failed) {
             ++st.failed;
             if (failedVertices) failedVertices->push_back(int(v));

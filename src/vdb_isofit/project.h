@@ -18,7 +18,13 @@
 /// tolerance (default 1e-4 voxel). When the chosen direction finds nothing within the bound, the other
 /// direction is searched for a crossing of the same orientation (the case choice depends on grad d^l, which
 /// is noise where phi^l is flat, e.g. in the air of a noisy scan). A vertex with no crossing either way
-/// stays where it is and is counted as failed.
+/// (thin plates, rods and gaps of 1-2 voxels, where the normal line misses the sheet or meets only the
+/// wrong one within the bound) takes a second route: the nearest point of S^l by the sampler's Newton
+/// walk (LevelField::Sampler::surfaceFoot), accepted only within fallbackRadiusVoxels of the vertex and
+/// where the sheet faces the vertex's way (<grad phi^l(foot), n_v> > 0), so it cannot land on the other
+/// side of a thin plate or gap. Those vertices are counted (ProjectStats::walked) and listed for the
+/// caller, which refines their triangles. Only a vertex neither route places stays where it is and is
+/// counted as failed.
 ///
 /// Parallel over vertices (TBB); new positions go to a second buffer, then replace the old ones, so the
 /// result does not depend on the thread count. Cost: O(vertices * bound/step) trilinear samples.
@@ -55,6 +61,9 @@ struct ProjectOptions
     double toleranceVoxels = 1e-4;   ///< final bracket width on the ray, voxels of level l, (0, 0.01]
     int maxRefineIterations = 100;   ///< cap on regula-falsi iterations per vertex, >= 1
     bool tryOppositeDirection = true; ///< no crossing in the chosen direction: search the other way too
+    /// No crossing on the normal line either way: walk to the nearest point of S^l if it lies within this
+    /// distance, voxels of level l, >= 0 (0 = no second route; the vertex then fails)
+    double fallbackRadiusVoxels = 2.0;
     NormalOptions normals;           ///< how n_v is computed
 };
 
@@ -66,6 +75,7 @@ struct ProjectStats
     size_t cases[4] = {0, 0, 0, 0}; ///< how many vertices fell into cases (a), (b), (c), (d) of Fig. 7
     size_t curvatureNormals = 0;    ///< vertices whose normal was the curvature normal (else face normal)
     size_t oppositeDirection = 0;   ///< vertices found only by the search opposite to the case choice
+    size_t walked = 0;              ///< vertices placed by the nearest-point walk (no crossing on the normal line)
     double maxMove = 0.0;   ///< largest displacement, world units
     double meanMove = 0.0;  ///< mean displacement over projected vertices, world units
 
@@ -78,10 +88,12 @@ struct ProjectStats
 /// subset, adj needs only the subset's rings (Adjacency::build(mesh, *subset)).
 /// Precondition: mesh closed and manifold (adj built from it); field.phi set. Throws OptionError on bad
 /// options.
-/// `failedVertices` (optional) receives the indices of the vertices that failed, ascending.
+/// `failedVertices` (optional) receives the indices of the vertices that failed, ascending;
+/// `walkedVertices` (optional) those placed by the nearest-point walk, ascending.
 ProjectStats project(const Mesh& mesh, const Adjacency& adj, const LevelField& field,
                      std::vector<Vec3>& points, const ProjectOptions& options = {},
-                     const std::vector<int>* subset = nullptr, std::vector<int>* failedVertices = nullptr);
+                     const std::vector<int>* subset = nullptr, std::vector<int>* failedVertices = nullptr,
+                     std::vector<int>* walkedVertices = nullptr);
 
 /// Convenience: project all vertices of `mesh` in place (builds the adjacency).
 ProjectStats project(Mesh& mesh, const LevelField& field, const ProjectOptions& options = {});
