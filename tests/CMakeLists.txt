@@ -6,10 +6,11 @@ file(GLOB VDB_ISOFIT_TEST_HELPERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/
 add_executable(vdb_isofit_tests main.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
 target_compile_definitions(vdb_isofit_tests PRIVATE
-  VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"
-  VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+  VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>")
+# Test files go to each test case's own fresh directory (helpers.h temp_dir), never to a fixed path.
 add_dependencies(vdb_isofit_tests vdb_isofit_cli)
 catch_discover_tests(vdb_isofit_tests)
+
 
 # The installed package works for another CMake project (find_package + vdb_isofit::vdb_isofit).
 add_test(NAME package-consumer

@@ -4,9 +4,14 @@
 #include <openvdb/tools/SignedFloodFill.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <random>
+#include <stdexcept>
 #include <vector>
 
 namespace vdb_isofit::test {
@@ -197,15 +202,35 @@ openvdb::FloatGrid::Ptr make_level_set_grid(const TestShape& shape, double voxel
                                halfWidthVoxels);
 }
 
-std::string temp_path(const std::string& name)
+namespace {
+// The directory of the running test case; empty until its first temp_dir() call. Test cases run one
+// after another in a process (Catch2), so one slot is enough.
+std::string g_caseDir;
+} // namespace
+
+std::string temp_dir()
 {
-#ifdef VDB_ISOFIT_TEST_TMP
-    const std::filesystem::path dir(VDB_ISOFIT_TEST_TMP);
-#else
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vdb_isofit_tests";
-#endif
-    std::filesystem::create_directories(dir);
-    return (dir / name).string();
+    if (!g_caseDir.empty()) return g_caseDir;
+    // mkdtemp, not a name derived from the test: unique across test cases, processes and checkouts.
+    std::string pattern = (std::filesystem::temp_directory_path() / "vdb_isofit_test-XXXXXX").string();
+    if (!mkdtemp(pattern.data()))
+        throw std::runtime_error("temp_dir: mkdtemp(" + pattern + ") failed: " + std::strerror(errno));
+    g_caseDir = pattern;
+    return g_caseDir;
+}
+
+std::string temp_path(const std::string& name) { return (std::filesystem::path(temp_dir()) / name).string(); }
+
+void end_test_case_temp(bool passed)
+{
+    if (g_caseDir.empty()) return;
+    if (passed) {
+        std::error_code ec;
+        std::filesystem::remove_all(g_caseDir, ec);
+    } else {
+        std::fprintf(stderr, "test files kept in %s\n", g_caseDir.c_str());
+    }
+    g_caseDir.clear();
 }
 
 } // namespace vdb_isofit::test

@@ -62,7 +62,15 @@ openvdb::FloatGrid::Ptr make_level_set_grid(const TestShape& shape, openvdb::mat
 openvdb::FloatGrid::Ptr make_level_set_grid(const TestShape& shape, double voxelSize,
                                             double halfWidthVoxels = 3.0);
 
-/// A path under the test temp directory (VDB_ISOFIT_TEST_TMP), created on first use.
+/// The current test case's own temporary directory: made fresh (mkdtemp under $TMPDIR, else /tmp) on first
+/// use in each test case of each process, so `ctest -j` and two suites of two checkouts at once never share
+/// a file. The listener in main.cpp removes it when the test case passes and keeps it (and prints where)
+/// when it fails. Throws std::runtime_error if the directory cannot be made.
+std::string temp_dir();
+/// `name` inside temp_dir(). The name is the test's own; no other test case or process sees it.
 std::string temp_path(const std::string& name);
+/// Called by the listener in main.cpp at the end of each test case: removes temp_dir() if `passed`, else
+/// reports its path on stderr; the next temp_dir() call makes a new one.
+void end_test_case_temp(bool passed);
 
 } // namespace vdb_isofit::test

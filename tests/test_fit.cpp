@@ -110,8 +110,7 @@ TEST_CASE("stats JSON is written via a temporary file and names its fields", "[f
     CHECK(text.find("\"triangles_decimated\"") != std::string::npos);
 
     namespace fs = std::filesystem;
-    const fs::path dir = fs::path(VDB_ISOFIT_TEST_TMP) / "stats_json";
-    fs::create_directories(dir);
+    const fs::path dir = temp_dir();
     const fs::path file = dir / "s.json";
     write_stats_json(file.string(), st);
     std::ifstream in(file);

@@ -1,4 +1,5 @@
 // Tests of mesh files: round trips in every format, foreign PLY/OBJ/OFF variants, atomic writes, errors.
+#include "helpers.h"
 #include "mesh_fixtures.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/mesh_io.h"
@@ -11,18 +12,12 @@
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::fixtures;
+using vdb_isofit::test::temp_dir;
+using vdb_isofit::test::temp_path;
 namespace fs = std::filesystem;
 
 namespace {
 
-std::string tmp_dir()
-{
-    const fs::path d = fs::path(VDB_ISOFIT_TEST_TMP) / "mesh_io";
-    fs::create_directories(d);
-    return d.string();
-}
-
-std::string tmp_path(const std::string& name) { return tmp_dir() + "/" + name; }
 
 void write_text(const std::string& path, const std::string& text)
 {
@@ -72,8 +67,8 @@ TEST_CASE("mesh format follows the extension", "[mesh_io]")
         CHECK(msg.find(".obj") != std::string::npos);
         CHECK(msg.find(".off") != std::string::npos);
     }
-    CHECK_THROWS_AS(write_mesh(tmp_path("bad.stl"), tetrahedron()), OptionError);
-    CHECK_FALSE(fs::exists(tmp_path("bad.stl")));
+    CHECK_THROWS_AS(write_mesh(temp_path("bad.stl"), tetrahedron()), OptionError);
+    CHECK_FALSE(fs::exists(temp_path("bad.stl")));
 }
 
 TEST_CASE("mesh round trips through PLY, OBJ and OFF", "[mesh_io]")
@@ -81,7 +76,7 @@ TEST_CASE("mesh round trips through PLY, OBJ and OFF", "[mesh_io]")
     const Mesh m = with_levels(torus(16, 9, 20.0, 7.0));
     SECTION("binary PLY with level and normals")
     {
-        const std::string p = tmp_path("rt_bin.ply");
+        const std::string p = temp_path("rt_bin.ply");
         WriteMeshOptions o;
         o.normals = true;
         write_mesh(p, m, o);
@@ -104,7 +99,7 @@ TEST_CASE("mesh round trips through PLY, OBJ and OFF", "[mesh_io]")
     }
     SECTION("ascii PLY")
     {
-        const std::string p = tmp_path("rt_ascii.ply");
+        const std::string p = temp_path("rt_ascii.ply");
         WriteMeshOptions o;
         o.ascii = true;
         write_mesh(p, m, o);
@@ -114,7 +109,7 @@ TEST_CASE("mesh round trips through PLY, OBJ and OFF", "[mesh_io]")
     }
     SECTION("PLY without level")
     {
-        const std::string p = tmp_path("rt_nolevel.ply");
+        const std::string p = temp_path("rt_nolevel.ply");
         WriteMeshOptions o;
         o.level = false;
         write_mesh(p, m, o);
@@ -124,19 +119,19 @@ TEST_CASE("mesh round trips through PLY, OBJ and OFF", "[mesh_io]")
     }
     SECTION("OBJ")
     {
-        const std::string p = tmp_path("rt.obj");
+        const std::string p = temp_path("rt.obj");
         write_mesh(p, m);
         check_same(m, read_mesh(p), 1e-9);
     }
     SECTION("OFF")
     {
-        const std::string p = tmp_path("rt.off");
+        const std::string p = temp_path("rt.off");
         write_mesh(p, m);
         check_same(m, read_mesh(p), 1e-9);
     }
     SECTION("empty mesh")
     {
-        const std::string p = tmp_path("empty.ply");
+        const std::string p = temp_path("empty.ply");
         write_mesh(p, Mesh());
         const Mesh r = read_mesh(p);
         CHECK(r.points.empty());
@@ -148,7 +143,7 @@ TEST_CASE("read foreign PLY variants: double coordinates, uint lists, polygons, 
 {
     SECTION("ascii with double xyz, extra properties, a quad and an edge element")
     {
-        const std::string p = tmp_path("foreign_ascii.ply");
+        const std::string p = temp_path("foreign_ascii.ply");
         write_text(p, "ply\r\nformat ascii 1.0\r\ncomment made by hand\r\nelement vertex 5\r\n"
                       "property double x\r\nproperty double y\r\nproperty double z\r\nproperty uchar red\r\n"
                       "element face 2\r\nproperty list uint int vertex_index\r\nproperty float quality\r\n"
@@ -182,7 +177,7 @@ TEST_CASE("read foreign PLY variants: double coordinates, uint lists, polygons, 
                 s.append(reinterpret_cast<const char*>(&k), 4);
             }
         }
-        const std::string p = tmp_path("foreign_bin.ply");
+        const std::string p = temp_path("foreign_bin.ply");
         write_text(p, s);
         check_same(t, read_mesh(p), 0.0);
         // Truncated data is an input error, not a crash.
@@ -208,7 +203,7 @@ TEST_CASE("read foreign PLY variants: double coordinates, uint lists, polygons, 
             s.push_back(3);
             for (int i = 0; i < 3; ++i) be(&f[i], 4);
         }
-        const std::string p = tmp_path("foreign_be.ply");
+        const std::string p = temp_path("foreign_be.ply");
         write_text(p, s);
         check_same(t, read_mesh(p), 0.0);
     }
@@ -216,7 +211,7 @@ TEST_CASE("read foreign PLY variants: double coordinates, uint lists, polygons, 
 
 TEST_CASE("read OBJ and OFF variants", "[mesh_io]")
 {
-    const std::string obj = tmp_path("foreign.obj");
+    const std::string obj = temp_path("foreign.obj");
     write_text(obj, "# comment\nmtllib x.mtl\nv 0 0 0\nv 1 0 0\nvt 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\n"
                     "f 1/1/1 2/1/1 3/1/1 4/1/1\nf -4//1 -2//1 -1//1\n");
     const Mesh a = read_mesh(obj);
@@ -225,7 +220,7 @@ TEST_CASE("read OBJ and OFF variants", "[mesh_io]")
     CHECK(a.triangles[1] == Tri{0, 2, 3});
     CHECK(a.triangles[2] == Tri{0, 2, 3});
 
-    const std::string off = tmp_path("foreign.off");
+    const std::string off = temp_path("foreign.off");
     write_text(off, "OFF # header comment\n# a comment line\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
                     "\n4 0 1 2 3 255 0 0\n3 0 2 3\n");
     const Mesh b = read_mesh(off);
@@ -237,15 +232,15 @@ TEST_CASE("read OBJ and OFF variants", "[mesh_io]")
     CHECK_THROWS_AS(read_mesh(off), InputError); // index out of range
     write_text(obj, "v 0 0 0\nf 1 2 3\n");
     CHECK_THROWS_AS(read_mesh(obj), InputError);
-    CHECK_THROWS_AS(read_mesh(tmp_path("does_not_exist.ply")), InputError);
-    const std::string notply = tmp_path("notply.ply");
+    CHECK_THROWS_AS(read_mesh(temp_path("does_not_exist.ply")), InputError);
+    const std::string notply = temp_path("notply.ply");
     write_text(notply, "solid x\n");
     CHECK_THROWS_AS(read_mesh(notply), InputError);
 }
 
 TEST_CASE("writes are atomic: failures leave no file, success leaves no temporary", "[mesh_io]")
 {
-    const std::string dir = tmp_dir() + "/atomic";
+    const std::string dir = temp_dir() + "/atomic";
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string p = dir + "/out.ply";

@@ -1,5 +1,6 @@
 // Tests of the NIfTI and INR readers (scan_io.h) on small files written here byte by byte, so that
 // every header field, data type and byte order is known exactly.
+#include "helpers.h"
 #include "vdb_isofit/scan_io.h"
 #include "vdb_isofit/errors.h"
 
@@ -15,16 +16,10 @@
 #include <vector>
 
 using namespace vdb_isofit;
+using vdb_isofit::test::temp_path;
 namespace fs = std::filesystem;
 
 namespace {
-
-std::string tmp_path(const std::string& name)
-{
-    fs::path dir = fs::path(VDB_ISOFIT_TEST_TMP) / "scan_io";
-    fs::create_directories(dir);
-    return (dir / name).string();
-}
 
 /// Little byte writer with a chosen byte order.
 struct Bytes
@@ -143,7 +138,7 @@ TEST_CASE("NIfTI int16 little endian with sform: voxel size, origin, values, sca
     std::memcpy(s.srow, srow, sizeof srow);
     s.slope = 2.0f;
     s.inter = 1.0f;
-    const std::string path = tmp_path("le_int16.nii");
+    const std::string path = temp_path("le_int16.nii");
     write_file(path, make_nifti(s));
 
     const ScanVolume vol = read_nifti(path);
@@ -182,7 +177,7 @@ TEST_CASE("NIfTI float32 big endian with qform only", "[scan_io]")
     s.qform = 1;
     s.pixdim[0] = 1.5f; s.pixdim[1] = 1.5f; s.pixdim[2] = 2.5f;
     s.qoffset[0] = 3; s.qoffset[1] = -4; s.qoffset[2] = 0.5f;
-    const std::string path = tmp_path("be_float.nii");
+    const std::string path = temp_path("be_float.nii");
     write_file(path, make_nifti(s));
 
     const ScanVolume vol = read_scan(path);
@@ -202,7 +197,7 @@ TEST_CASE("NIfTI other data types, no transform code, and gzip", "[scan_io]")
         s.bitpix = dt == 2 ? 8 : dt == 64 ? 64 : 16;
         s.pixdim[0] = 0.5f; s.pixdim[1] = 0.75f; s.pixdim[2] = 1.25f;
         s.nz = 2; // pattern stays below 256 for uint8
-        const std::string path = tmp_path("type" + std::to_string(dt) + ".nii.gz");
+        const std::string path = temp_path("type" + std::to_string(dt) + ".nii.gz");
         write_file(path, make_nifti(s), /*gzip=*/true);
         const ScanVolume vol = read_nifti(path);
         CHECK(vol.info.dataType == (dt == 2 ? "uint8" : dt == 64 ? "float64" : "uint16"));
@@ -220,7 +215,7 @@ TEST_CASE("NIfTI flipped and permuted axes keep world positions exact", "[scan_i
     s.sform = 2;
     float srow[3][4] = {{-2, 0, 0, 20}, {0, 0, 3, -6}, {0, 1.5f, 0, 1}};
     std::memcpy(s.srow, srow, sizeof srow);
-    const std::string path = tmp_path("flipped.nii");
+    const std::string path = temp_path("flipped.nii");
     write_file(path, make_nifti(s));
     const ScanVolume vol = read_nifti(path);
     CHECK(vol.info.axisOfFile == std::array<int, 3>{{0, 2, 1}});
@@ -237,7 +232,7 @@ TEST_CASE("NIfTI oblique matrix is an InputError unless allowed", "[scan_io]")
     const double c = std::cos(0.3), sn = std::sin(0.3);
     float srow[3][4] = {{float(c), float(-sn), 0, 0}, {float(sn), float(c), 0, 0}, {0, 0, 1, 0}};
     std::memcpy(s.srow, srow, sizeof srow);
-    const std::string path = tmp_path("oblique.nii");
+    const std::string path = temp_path("oblique.nii");
     write_file(path, make_nifti(s));
     CHECK_THROWS_AS(read_nifti(path), InputError);
     ScanReadOptions opt;
@@ -249,23 +244,23 @@ TEST_CASE("NIfTI oblique matrix is an InputError unless allowed", "[scan_io]")
 
 TEST_CASE("NIfTI bad files are InputErrors", "[scan_io]")
 {
-    CHECK_THROWS_AS(read_nifti(tmp_path("does_not_exist.nii")), InputError);
+    CHECK_THROWS_AS(read_nifti(temp_path("does_not_exist.nii")), InputError);
 
-    const std::string garbage = tmp_path("garbage.nii");
+    const std::string garbage = temp_path("garbage.nii");
     write_file(garbage, std::vector<unsigned char>(400, 'x'));
     CHECK_THROWS_AS(read_nifti(garbage), InputError);
     CHECK_THROWS_AS(read_scan(garbage), InputError);
 
     NiftiSpec t;
     t.truncateData = 10;
-    const std::string truncated = tmp_path("truncated.nii");
+    const std::string truncated = temp_path("truncated.nii");
     write_file(truncated, make_nifti(t));
     CHECK_THROWS_AS(read_nifti(truncated), InputError);
 
     NiftiSpec rgb;
     rgb.datatype = 128; // DT_RGB24
     rgb.bitpix = 24;
-    const std::string rgbPath = tmp_path("rgb.nii");
+    const std::string rgbPath = temp_path("rgb.nii");
     write_file(rgbPath, make_nifti(rgb));
     CHECK_THROWS_AS(read_nifti(rgbPath), InputError);
 
@@ -327,7 +322,7 @@ TEST_CASE("INR float32 little endian with anisotropic voxels and origin", "[scan
 {
     InrSpec s;
     s.extra = "VX=3.943050\nVY=3.943050\nVZ=3.650790\nTX=1.5\nTY=-2\nTZ=10\n";
-    const std::string path = tmp_path("aniso.inr");
+    const std::string path = temp_path("aniso.inr");
     write_file(path, make_inr(s));
     const ScanVolume vol = read_scan(path);
     CHECK(vol.info.format == "inr");
@@ -355,7 +350,7 @@ TEST_CASE("INR integer types, big endian, and gzip", "[scan_io]")
         s.bits = c.bits;
         s.cpu = c.cpu;
         s.nz = 1; // keep values within 8 bits
-        const std::string path = tmp_path(std::string("int_") + c.name + ".inr.gz");
+        const std::string path = temp_path(std::string("int_") + c.name + ".inr.gz");
         write_file(path, make_inr(s), /*gzip=*/true);
         const ScanVolume vol = read_inr(path);
         CHECK(vol.info.dataType == c.name);
@@ -370,11 +365,11 @@ TEST_CASE("INR integer types, big endian, and gzip", "[scan_io]")
 TEST_CASE("INR bad files are InputErrors", "[scan_io]")
 {
     auto expect_error = [](const InrSpec& s, const std::string& name) {
-        const std::string path = tmp_path(name);
+        const std::string path = temp_path(name);
         write_file(path, make_inr(s));
         CHECK_THROWS_AS(read_inr(path), InputError);
     };
-    CHECK_THROWS_AS(read_inr(tmp_path("missing.inr")), InputError);
+    CHECK_THROWS_AS(read_inr(temp_path("missing.inr")), InputError);
     InrSpec magic; magic.magic = "#INRIMAGE-3#{";
     expect_error(magic, "magic.inr");
     InrSpec nodim; nodim.omitZdim = true;
@@ -390,7 +385,7 @@ TEST_CASE("INR bad files are InputErrors", "[scan_io]")
     InrSpec voxel; voxel.extra = "VX=0\n";
     expect_error(voxel, "voxel.inr");
     // No terminator at all.
-    const std::string noEnd = tmp_path("noend.inr");
+    const std::string noEnd = temp_path("noend.inr");
     const std::string text = "#INRIMAGE-4#{\nXDIM=2\nYDIM=2\nZDIM=2\n";
     write_file(noEnd, std::vector<unsigned char>(text.begin(), text.end()));
     CHECK_THROWS_AS(read_inr(noEnd), InputError);
@@ -406,17 +401,17 @@ TEST_CASE("scan_format_of and read_scan dispatch", "[scan_io]")
     CHECK(scan_format_of("volume.vdb").empty());
     // A name that says nothing: the magic decides.
     InrSpec s;
-    const std::string inr = tmp_path("no_extension_inr");
+    const std::string inr = temp_path("no_extension_inr");
     write_file(inr, make_inr(s));
     CHECK(read_scan(inr).info.format == "inr");
     NiftiSpec n;
-    const std::string nii = tmp_path("no_extension_nii");
+    const std::string nii = temp_path("no_extension_nii");
     write_file(nii, make_nifti(n));
     CHECK_THROWS_AS(read_scan(nii), InputError); // libnifti needs the extension: the message says rename
-    const std::string renamed = tmp_path("with_extension.nii");
+    const std::string renamed = temp_path("with_extension.nii");
     write_file(renamed, make_nifti(n));
     CHECK(read_scan(renamed).info.format == "nifti1");
-    const std::string other = tmp_path("other.bin");
+    const std::string other = temp_path("other.bin");
     write_file(other, std::vector<unsigned char>(64, 7));
     CHECK_THROWS_AS(read_scan(other), InputError);
 }
