@@ -96,7 +96,7 @@ TEST_CASE("write_pyramid: unwritable output paths throw OutputError and leave no
     }
     // No temporary files left behind in the temp directory.
     for (const auto& entry : std::filesystem::directory_iterator(dir))
-        CHECK(entry.path().string().find(".tmp-") == std::string::npos);
+        CHECK(entry.path().filename().string().find(".tmp") == std::string::npos);
 }
 
 namespace {

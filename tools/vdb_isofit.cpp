@@ -7,6 +7,7 @@
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
 #include "vdb_isofit/mesh_io.h"
+#include "vdb_isofit/output_file.h"
 #include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/stats.h"
 #include "vdb_isofit/vdb_io.h"
@@ -272,6 +273,7 @@ int run(const CliOptions& o)
 
 int main(int argc, char* argv[])
 {
+    vdb_isofit::install_signal_cleanup();  // SIGINT/SIGTERM/SIGHUP leave no temporary output file
 #ifdef __GLIBC__
     // The stages allocate and free many mesh-sized vectors (normals, next positions, per-vertex results):
     // above glibc's default 128 KiB mmap threshold each one is a fresh mmap, page-faulted and zeroed by the

@@ -8,6 +8,8 @@
 // naming the source. With --iso the iso-value is stored as float metadata "iso_value".
 // Exit status: 0 done, 2 usage error, 1 any other error (one line on stderr, no output file).
 #include "cli_args.h"
+#include "vdb_isofit/output_file.h"
+#include "vdb_isofit/vdb_io.h"
 
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/scan_io.h"
@@ -40,6 +42,7 @@ using vdb_isofit::cli::UsageError;
 
 int main(int argc, char* argv[])
 {
+    vdb_isofit::install_signal_cleanup();  // SIGINT/SIGTERM/SIGHUP leave no temporary output file
     std::string input, output;
     vdb_isofit::ScanReadOptions readOptions;
     bool quiet = false, haveIso = false;
@@ -70,7 +73,6 @@ int main(int argc, char* argv[])
         return 2;
     }
 
-    std::string tmp;
     try {
         openvdb::initialize();
         const vdb_isofit::ScanVolume vol = vdb_isofit::read_scan(input, readOptions);
@@ -83,24 +85,8 @@ int main(int argc, char* argv[])
             std::cerr << "vdb_isofit_convert: warning: iso " << iso << " is outside the value range ["
                       << info.minValue << ", " << info.maxValue << "]: no surface\n";
 
-        // Temporary file in the output's directory, then rename: a failed run leaves no output file.
-        const std::filesystem::path out(output);
-        tmp = (out.parent_path() / (".tmp." + out.filename().string() + "." + std::to_string(getpid()))).string();
-        try {
-            openvdb::io::File file(tmp);
-            openvdb::GridPtrVec grids{vol.grid};
-            file.write(grids);
-            file.close();
-        } catch (const std::exception& e) {
-            throw vdb_isofit::OutputError("cannot write '" + output + "' (" + e.what() +
-                                          "); check that its directory exists and is writable");
-        }
-        std::error_code ec;
-        std::filesystem::rename(tmp, out, ec);
-        if (ec)
-            throw vdb_isofit::OutputError("cannot rename the temporary file to '" + output + "' (" + ec.message() +
-                                          "); check the directory's permissions");
-        tmp.clear();
+        // A failed or interrupted run leaves no output and no temporary file (output_file.h).
+        vdb_isofit::write_vdb(output, openvdb::GridCPtrVec{vol.grid});  // temporary + checked writes + rename
         if (!quiet) {
             std::cerr << "vdb_isofit_convert: " << input << " (" << info.format << ", " << info.dataType
                       << (info.bigEndian ? " big endian" : "") << ", " << info.dims[0] << "x" << info.dims[1] << "x"
@@ -113,7 +99,6 @@ int main(int argc, char* argv[])
         }
         return 0;
     } catch (const std::exception& e) {
-        if (!tmp.empty()) std::remove(tmp.c_str());
         std::cerr << "vdb_isofit_convert: " << e.what() << "\n";
         return 1;
     }

@@ -19,6 +19,8 @@
 // Metadata: float "iso_value" = 500, string "synth_case", and the parameters. Written to a temporary file
 // in the output's directory, then renamed. Exit status 0, 2 on usage errors, 1 on other errors.
 #include "cli_args.h"
+#include "vdb_isofit/output_file.h"
+#include "vdb_isofit/vdb_io.h"
 
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/MeshToVolume.h>
@@ -243,6 +245,7 @@ using vdb_isofit::cli::UsageError;
 
 int main(int argc, char* argv[])
 {
+    vdb_isofit::install_signal_cleanup();  // SIGINT/SIGTERM/SIGHUP leave no temporary output file
     std::string kase, output;
     int size = 0;
     double noise = 20.0, blur = 1.0;
@@ -297,7 +300,6 @@ int main(int argc, char* argv[])
         return 2;
     }
 
-    std::string tmp;
     try {
         openvdb::initialize();
         openvdb::GridBase::Ptr out_grid;
@@ -372,25 +374,11 @@ int main(int argc, char* argv[])
         out_grid = grid;
         }
 
-        const std::filesystem::path out(output);
-        tmp = (out.parent_path() / (".tmp." + out.filename().string() + "." + std::to_string(getpid()))).string();
-        try {
-            openvdb::io::File file(tmp);
-            file.write(openvdb::GridPtrVec{out_grid});
-            file.close();
-        } catch (const std::exception& e) {
-            throw std::runtime_error("cannot write '" + output + "' (" + e.what() +
-                                     "); check that its directory exists and is writable");
-        }
-        std::error_code ec;
-        std::filesystem::rename(tmp, out, ec);
-        if (ec) throw std::runtime_error("cannot rename the temporary file to '" + output + "': " + ec.message());
-        tmp.clear();
+        vdb_isofit::write_vdb(output, openvdb::GridCPtrVec{out_grid});  // temporary + checked writes + rename
         if (!quiet)
             std::cerr << "vdb_isofit_synth: " << summary << " -> " << output << "\n";
         return 0;
     } catch (const std::exception& e) {
-        if (!tmp.empty()) std::remove(tmp.c_str());
         std::cerr << "vdb_isofit_synth: " << e.what() << "\n";
         return 1;
     }

@@ -1,6 +1,7 @@
 #include "vdb_isofit/mesh_io.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/output_file.h"
 
 #include <algorithm>
 #include <cctype>
@@ -112,41 +113,6 @@ std::string encode_off(const Mesh& mesh)
     for (const Vec3& p : mesh.points) appendf(buf, "%.12g %.12g %.12g\n", p.x(), p.y(), p.z());
     for (const Tri& t : mesh.triangles) appendf(buf, "3 %d %d %d\n", t[0], t[1], t[2]);
     return buf;
-}
-
-// Write `data` to a temporary file next to `path`, then rename it into place.
-void write_atomically(const std::string& path, const std::string& data)
-{
-    std::string tmpl = path + ".tmpXXXXXX";
-    std::vector<char> name(tmpl.begin(), tmpl.end());
-    name.push_back('\0');
-    const int fd = ::mkstemp(name.data());
-    if (fd < 0) {
-        throw OutputError("cannot write " + path + ": " + std::strerror(errno) +
-                          " (check that the directory exists and is writable)");
-    }
-    const std::string tmp(name.data());
-    auto fail = [&](int err) {
-        ::unlink(tmp.c_str());
-        throw OutputError("cannot write " + path + ": " + std::strerror(err));
-    };
-    size_t done = 0;
-    while (done < data.size()) {
-        const ssize_t n = ::write(fd, data.data() + done, data.size() - done);
-        if (n < 0) {
-            if (errno == EINTR) continue;
-            const int err = errno;
-            ::close(fd);
-            fail(err);
-        }
-        done += static_cast<size_t>(n);
-    }
-    // mkstemp creates 0600; give the output the usual permissions (subject to the umask).
-    const mode_t mask = ::umask(0);
-    ::umask(mask);
-    ::fchmod(fd, 0666 & ~mask);
-    if (::close(fd) != 0) fail(errno);
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) fail(errno);
 }
 
 // ---------------------------------------------------------------------------------------------------
@@ -509,7 +475,7 @@ void write_mesh(const std::string& path, const Mesh& mesh, const WriteMeshOption
     case MeshFormat::Obj: data = encode_obj(mesh); break;
     case MeshFormat::Off: data = encode_off(mesh); break;
     }
-    write_atomically(path, data);
+    write_file_atomically(path, data);  // output_file.h: temporary + checked writes + rename
 }
 
 Mesh read_mesh(const std::string& path)

@@ -3,6 +3,8 @@
 
 #include "vdb_isofit/stats.h"
 
+#include "vdb_isofit/output_file.h"
+
 #include "vdb_isofit/errors.h"
 
 #include <cmath>
@@ -173,32 +175,7 @@ std::string stats_json(const FitStats& st)
 
 void write_stats_json(const std::string& path, const FitStats& stats)
 {
-    namespace fs = std::filesystem;
-    const std::string text = stats_json(stats);
-    const fs::path target(path);
-    const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-    std::error_code ec;
-    if (!fs::is_directory(dir, ec))
-        throw OutputError("cannot write stats '" + path + "': directory '" + dir.string() +
-                          "' does not exist (create it first)");
-    const fs::path tmp = dir / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
-    {
-        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-        if (!out) throw OutputError("cannot write stats '" + path + "': cannot create a file in '" + dir.string() +
-                                    "' (check permissions)");
-        out << text;
-        out.flush();
-        if (!out) {
-            out.close();
-            fs::remove(tmp, ec);
-            throw OutputError("cannot write stats '" + path + "': write failed (disk full?)");
-        }
-    }
-    fs::rename(tmp, target, ec);
-    if (ec) {
-        fs::remove(tmp, ec);
-        throw OutputError("cannot write stats '" + path + "': rename failed (" + ec.message() + ")");
-    }
+    write_file_atomically(path, stats_json(stats));  // output_file.h: temporary + checked writes + rename
 }
 
 } // namespace vdb_isofit

@@ -5,6 +5,7 @@
 
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/output_file.h"
 #include "vdb_isofit/pyramid.h"
 
 #include <openvdb/io/File.h>
@@ -21,6 +22,18 @@ namespace vdb_isofit {
 namespace fs = std::filesystem;
 
 namespace {
+
+/// OpenVDB's archive writer on a stream of ours: io::File::write opens its own std::ofstream and never
+/// checks it, so a full disk would give a truncated file renamed into place; Archive::write on the
+/// OutputFile's stream (seekable, like io::File's) reports every failed write instead.
+class StreamArchive : public openvdb::io::Archive
+{
+public:
+    void write_to(std::ostream& os, const openvdb::GridCPtrVec& grids, const openvdb::MetaMap& meta) const
+    {
+        Archive::write(os, grids, /*seekable=*/true, meta);
+    }
+};
 
 void add_meta(openvdb::GridBase& g, const Volume& volume, int level, double iso)
 {
@@ -116,32 +129,36 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         grids.push_back(g);
     }
 
-    const fs::path p(path);
-    const fs::path tmp = p.string() + ".tmp-" + std::to_string(::getpid());
+    openvdb::MetaMap meta;
+    meta.insertMeta("creator", openvdb::StringMetadata(std::string("vdb_isofit ") + VDB_ISOFIT_VERSION));
+    // Blosc is several times faster than zip at a similar ratio for float grids.
+    write_vdb(path, openvdb::GridCPtrVec(grids.begin(), grids.end()), meta,
+              openvdb::io::Archive::hasBloscCompression()
+                  ? openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK
+                  : openvdb::io::COMPRESS_ZIP | openvdb::io::COMPRESS_ACTIVE_MASK);
     std::error_code ec;
-    try {
-        openvdb::io::File file(tmp.string());
-        // Blosc is several times faster than zip at a similar ratio for float grids.
-        if (openvdb::io::Archive::hasBloscCompression())
-            file.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
-        openvdb::MetaMap meta;
-        meta.insertMeta("creator", openvdb::StringMetadata(std::string("vdb_isofit ") + VDB_ISOFIT_VERSION));
-        file.write(grids, meta);
-        file.close();
-    } catch (const std::exception& e) {
-        fs::remove(tmp, ec);
-        throw OutputError("cannot write " + path + " (" + e.what() + "); check the disk space and permissions");
-    }
-    fs::rename(tmp, p, ec);
-    if (ec) {
-        fs::remove(tmp, ec);
-        throw OutputError("cannot write " + path + ": rename of the temporary file failed (" + ec.message() + ")");
-    }
+    const fs::path p(path);
     WritePyramidStats st;
     st.grids = grids.size();
     st.bytes = size_t(fs::file_size(p, ec));
     st.seconds = (tbb::tick_count::now() - t0).seconds();
     return st;
+}
+
+void write_vdb(const std::string& path, const openvdb::GridCPtrVec& grids, const openvdb::MetaMap& meta,
+               std::optional<uint32_t> compression)
+{
+    OutputFile out(path);
+    StreamArchive archive;
+    if (compression) archive.setCompression(*compression);
+    try {
+        archive.write_to(out.stream(), grids, meta);
+    } catch (const OutputError&) {
+        throw;
+    } catch (const std::exception& e) {
+        throw OutputError("cannot write " + path + " (" + e.what() + ")");
+    }
+    out.commit();
 }
 
 } // namespace vdb_isofit

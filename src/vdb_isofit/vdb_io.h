@@ -24,10 +24,19 @@
 
 #include <openvdb/openvdb.h>
 
+#include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 namespace vdb_isofit {
+
+/// Write `grids` (and file metadata `meta`) as a .vdb at `path` through an OutputFile (output_file.h):
+/// temporary file, every write checked, rename. `compression`: io::COMPRESS_* flags; empty = OpenVDB's
+/// default. Throws OutputError (directory missing, no permission, disk full: no file is left). Cost: the
+/// serialization, O(grid size).
+void write_vdb(const std::string& path, const openvdb::GridCPtrVec& grids, const openvdb::MetaMap& meta = {},
+               std::optional<uint32_t> compression = std::nullopt);
 
 struct WritePyramidStats
 {

@@ -14,6 +14,7 @@
 #include <openvdb/tools/VolumeToMesh.h>
 #include <openvdb/tree/LeafManager.h>
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/tick_count.h>
 
@@ -127,6 +128,61 @@ void normalize(openvdb::FloatGrid& grid, double s, double iso)
 }
 
 Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, const VolumeOptions& options);
+
+/// NaN and infinite values are refused (README "Bad input"): they have no inside or outside, and one of them
+/// in a trilinear stencil makes every derived quantity (S^0, gradients, distances, the pyramid's minima)
+/// NaN or infinite, so a guess would silently move the surface. Every value counts (active and inactive
+/// voxels, tiles, the background): all of them feed interpolation. Parallel over leaves; the first
+/// position reported is the smallest (i, j, k) in lexicographic order, the same for any thread count.
+void refuse_non_finite(const openvdb::FloatGrid& phi, const std::string& name)
+{
+    if (!std::isfinite(phi.background()))
+        throw InputError("grid " + name + " has a non-finite background value (" + fmt(phi.background()) +
+                         "); vdb_isofit refuses NaN and infinite values: give the grid a finite background");
+    struct Found
+    {
+        uint64_t count = 0;
+        openvdb::Coord first = openvdb::Coord::max();
+        float value = 0.0f;
+        void add(uint64_t n, const openvdb::Coord& c, float v)
+        {
+            count += n;
+            if (c < first) {
+                first = c;
+                value = v;
+            }
+        }
+    };
+    std::vector<const openvdb::FloatTree::LeafNodeType*> leaves;
+    leaves.reserve(phi.tree().leafCount());
+    for (auto it = phi.tree().cbeginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+    Found f = tbb::parallel_reduce(
+        tbb::blocked_range<size_t>(0, leaves.size()), Found(),
+        [&](const tbb::blocked_range<size_t>& r, Found acc) {
+            for (size_t i = r.begin(); i != r.end(); ++i)
+                for (auto v = leaves[i]->cbeginValueAll(); v; ++v)
+                    if (!std::isfinite(*v)) acc.add(1, v.getCoord(), *v);
+            return acc;
+        },
+        [](Found a, const Found& b) {
+            if (b.count) a.add(b.count, b.first, b.value);
+            return a;
+        });
+    auto it = phi.tree().cbeginValueAll();
+    it.setMaxDepth(openvdb::FloatTree::ValueAllCIter::LEAF_DEPTH - 1); // tiles only: the leaves are done
+    for (; it; ++it)
+        if (!std::isfinite(*it)) {
+            openvdb::CoordBBox box;
+            it.getBoundingBox(box);
+            f.add(box.volume(), box.min(), *it);
+        }
+    if (f.count == 0) return;
+    std::ostringstream os;
+    os << "grid " << name << " has " << f.count << " NaN or infinite value(s), the first at voxel ("
+       << f.first.x() << ", " << f.first.y() << ", " << f.first.z() << ") = " << f.value
+       << "; vdb_isofit refuses non-finite values: replace them (e.g. with the background value) first";
+    throw InputError(os.str());
+}
 
 } // namespace
 
@@ -244,6 +300,7 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         v.warnings.push_back("grid " + name + " holds doubles; converted to float");
     }
     phi->setName(v.gridName);
+    refuse_non_finite(*phi, name);
 
     // Decide "inside" once.
     VolumeKind kind = options.kind;
