@@ -3,7 +3,7 @@ include(Catch)
 # One test file per stage plus end-to-end; every test_*.cpp here joins the suite.
 file(GLOB VDB_ISOFIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 file(GLOB VDB_ISOFIT_TEST_HELPERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/helpers*.cpp)
-add_executable(vdb_isofit_tests main.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
+add_executable(vdb_isofit_tests main.cpp soak.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
 target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>")
@@ -11,6 +11,9 @@ target_compile_definitions(vdb_isofit_tests PRIVATE
 add_dependencies(vdb_isofit_tests vdb_isofit_cli)
 catch_discover_tests(vdb_isofit_tests)
 
+# The random-volume soak over any seed range (scripts/soak.sh runs 1000; the CTest [soak] case runs 30).
+add_executable(vdb_isofit_soak soak_main.cpp soak.cpp ${VDB_ISOFIT_TEST_HELPERS})
+target_link_libraries(vdb_isofit_soak PRIVATE vdb_isofit)
 
 # The installed package works for another CMake project (find_package + vdb_isofit::vdb_isofit).
 add_test(NAME package-consumer

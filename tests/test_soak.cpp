@@ -1,0 +1,47 @@
+// The random-volume soak's CTest part (issue 11): 30 seeds of soak.h's generator, every output closed,
+// manifold, oriented, with MC's significant components and genus and a maximum error <= 1 voxel. The seeds
+// are the first 30, not a chosen set; scripts/soak.sh runs 1000.
+#include "mesh_fixtures.h"
+#include "soak.h"
+
+#include <catch2/catch.hpp>
+
+using namespace vdb_isofit;
+using namespace vdb_isofit::test;
+
+TEST_CASE("soak: 30 random volumes mesh closed, manifold, oriented, with MC's topology, error <= 1 voxel",
+          "[soak]")
+{
+    for (uint64_t seed = 1; seed <= 30; ++seed) {
+        const SoakCase c = make_soak_case(seed);
+        const SoakResult r = run_soak_case(c);
+        INFO("seed " << seed << ": " << c.description);
+        INFO(r.failure);
+        CHECK(r.ok);
+    }
+}
+
+TEST_CASE("soak: the generator is deterministic and the checks see a wrong topology", "[soak]")
+{
+    const SoakCase a = make_soak_case(7), b = make_soak_case(7);
+    CHECK(a.description == b.description);
+    CHECK(a.grid->activeVoxelCount() == b.grid->activeVoxelCount());
+    CHECK(make_soak_case(8).description != a.description);
+    // significant_topology: a torus mesh is one component of genus 1; a tiny octahedron beside it (area
+    // below 0.1% of the total) is a speck, a large one is a second component.
+    const Mesh t = vdb_isofit::fixtures::torus();
+    for (const double scale : {1e-3, 10.0}) {
+        Mesh m = t;
+        const Mesh o = vdb_isofit::fixtures::octahedron();
+        const int base = int(m.points.size());
+        for (const Vec3& p : o.points) m.points.push_back(p * scale + Vec3(100.0, 0.0, 0.0));
+        for (Tri tri : o.triangles) {
+            for (int& v : tri) v += base;
+            m.triangles.push_back(tri);
+        }
+        const SignificantTopology st = significant_topology(m);
+        CHECK(st.components == (scale < 1.0 ? 1 : 2));
+        CHECK(st.genus == 1);
+        CHECK(st.specks == (scale < 1.0 ? 1 : 0));
+    }
+}
