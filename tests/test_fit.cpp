@@ -1,5 +1,6 @@
 // Tests of the fitting schedule (fit_hierarchy) on analytic fields, and of the stats JSON.
 #include "fit_fixtures.h"
+#include "helpers.h"
 
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
