@@ -9,6 +9,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 option(VDB_ISOFIT_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(VDB_ISOFIT_BUILD_BENCH "Build the benchmark helpers in bench/" ON)
+option(VDB_ISOFIT_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; see scripts/fuzz.sh)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(FindOpenVDBDebian)
@@ -36,6 +37,12 @@ target_link_libraries(vdb_isofit PUBLIC ZLIB::ZLIB)
 target_compile_definitions(vdb_isofit PUBLIC VDB_ISOFIT_VERSION="${PROJECT_VERSION}")
 target_compile_options(vdb_isofit PRIVATE -Wall -Wextra -Wpedantic)
 set_target_properties(vdb_isofit PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(VDB_ISOFIT_FUZZ)
+  # The readers under libFuzzer: coverage feedback and AddressSanitizer/UBSan in the library itself.
+  target_compile_options(vdb_isofit PRIVATE -fsanitize=fuzzer-no-link,address,undefined -g)
+  target_link_options(vdb_isofit PUBLIC -fsanitize=address,undefined)
+  add_subdirectory(fuzz)
+endif()
 
 add_subdirectory(tools)
 

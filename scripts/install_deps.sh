@@ -5,8 +5,9 @@
 #   --bench  also the full benchmark's primal marching-cubes reference: python3-vtk9 (VTK's flying edges; 45
 #            packages with Qt5 and Open MPI, ~200 MB installed), which CI does not need: bench-smoke skips the
 #            primal reference when VTK is missing, `python3 bench/run_bench.py` (a full run) requires it.
+# clang and libclang-rt-14-dev (libFuzzer, sanitizer runtimes) build the fuzz targets (scripts/fuzz.sh).
 set -euo pipefail
-PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3)
+PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3 clang libclang-rt-14-dev)
 if [ "${1:-}" = "--bench" ]; then
   PKGS+=(python3-vtk9)
 elif [ -n "${1:-}" ]; then

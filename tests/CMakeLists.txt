@@ -7,7 +7,8 @@ add_executable(vdb_isofit_tests main.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
 target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"
-  VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+  VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp"
+  VDB_ISOFIT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(vdb_isofit_tests vdb_isofit_cli)
 catch_discover_tests(vdb_isofit_tests)
 

@@ -141,7 +141,8 @@ struct Progress
     bool quiet = false;
     void operator()(const std::string& line) const
     {
-        if (!quiet) std::cerr << "vdb_isofit: " << line << "\n";
+        // Lines quote grid names and warnings from the input file: escaped like every error message.
+        if (!quiet) std::cerr << "vdb_isofit: " << vdb_isofit::printable(line) << "\n";
     }
 };
 
@@ -307,7 +308,7 @@ int main(int argc, char* argv[])
         std::cerr << "vdb_isofit: error: " << e.what() << "\n";
         return 1;
     } catch (const std::exception& e) {
-        std::cerr << "vdb_isofit: internal error: " << e.what() << "\n";
+        std::cerr << "vdb_isofit: internal error: " << vdb_isofit::printable(e.what()) << "\n";
         return 1;
     }
 }

@@ -224,6 +224,18 @@ public:
     PlyCursor(const std::string& data, size_t pos, int format, const std::string& path)
         : mData(data), mPos(pos), mFormat(format), mPath(path) {}
 
+    size_t left() const { return mData.size() - mPos; }
+    bool ascii() const { return mFormat == 0; }
+
+    /// A list's length: a whole number no larger than the bytes left (each item takes at least one).
+    size_t readCount(Scalar s)
+    {
+        const double n = read(s);
+        if (!(n >= 0.0) || n != std::floor(n) || n > double(left()))
+            bad(mPath, "a list length of " + std::to_string(n) + " does not fit in the file");
+        return static_cast<size_t>(n);
+    }
+
     double read(Scalar s)
     {
         if (mFormat == 0) return readAscii();
@@ -326,6 +338,15 @@ Mesh read_ply(const std::string& path, const std::string& data)
     PlyCursor cur(data, pos, format, path);
     bool haveVertices = false;
     for (const PlyElement& e : elements) {
+        // Bounded reading: an element takes at least one byte per value in binary, two in ASCII (a digit
+        // and a separator), so its count cannot exceed what the rest of the file holds; checked before
+        // anything is allocated for it.
+        size_t minBytes = 0;
+        for (const PlyProperty& p : e.props)
+            minBytes += cur.ascii() ? 2 : size_of(p.countType != Scalar::None ? p.countType : p.type);
+        if (e.count > 0 && e.count > (cur.left() + 1) / std::max<size_t>(minBytes, 1))
+            bad(path, "element '" + e.name + "' announces " + std::to_string(e.count) + " entries, more than the " +
+                          std::to_string(cur.left()) + " bytes left can hold (truncated or corrupt)");
         if (e.name == "vertex") {
             int ix = -1, iy = -1, iz = -1, il = -1;
             for (size_t i = 0; i < e.props.size(); ++i) {
@@ -344,14 +365,17 @@ Mesh read_ply(const std::string& path, const std::string& data)
                 for (size_t i = 0; i < e.props.size(); ++i) {
                     const PlyProperty& p = e.props[i];
                     if (p.countType != Scalar::None) {
-                        const size_t n = static_cast<size_t>(cur.read(p.countType));
+                        const size_t n = cur.readCount(p.countType);
                         for (size_t k = 0; k < n; ++k) cur.read(p.type);
                     } else {
                         vals[i] = cur.read(p.type);
                     }
                 }
                 m.points[v] = Vec3(vals[ix], vals[iy], vals[iz]);
-                if (il >= 0) m.vertexLevel[v] = static_cast<int>(std::lround(vals[il]));
+                if (il >= 0) {
+                    if (!(std::abs(vals[il]) < 1e9)) bad(path, "vertex " + std::to_string(v) + " has a level out of range");
+                    m.vertexLevel[v] = static_cast<int>(std::lround(vals[il]));
+                }
             }
             haveVertices = true;
         } else if (e.name == "face") {
@@ -373,6 +397,8 @@ Mesh read_ply(const std::string& path, const std::string& data)
                         if (isIdx) poly.resize(n);
                         for (size_t k = 0; k < n; ++k) {
                             const double x = cur.read(p.type);
+                            if (isIdx && !(x >= 0.0 && x < 2147483647.0))
+                                bad(path, "face index " + std::to_string(x) + " out of range");
                             if (isIdx) poly[k] = static_cast<int>(x);
                         }
                     } else {
@@ -386,7 +412,7 @@ Mesh read_ply(const std::string& path, const std::string& data)
             for (size_t k = 0; k < e.count; ++k)
                 for (const PlyProperty& p : e.props) {
                     if (p.countType != Scalar::None) {
-                        const size_t n = static_cast<size_t>(cur.read(p.countType));
+                        const size_t n = cur.readCount(p.countType);
                         for (size_t j = 0; j < n; ++j) cur.read(p.type);
                     } else {
                         cur.read(p.type);
@@ -420,7 +446,8 @@ Mesh read_obj(const std::string& path, const std::string& data)
             while (ss >> tok) {
                 // "i", "i/t", "i//n", "i/t/n": the vertex index is the first part; negative is relative.
                 const long idx = std::strtol(tok.c_str(), nullptr, 10);
-                if (idx == 0) bad(path, "bad face index on line " + std::to_string(lineNo));
+                if (idx == 0 || idx > 2147483647L || idx < -2147483647L)
+                    bad(path, "bad face index on line " + std::to_string(lineNo));
                 poly.push_back(idx > 0 ? static_cast<int>(idx - 1)
                                        : static_cast<int>(static_cast<long>(m.points.size()) + idx));
             }
@@ -457,6 +484,10 @@ Mesh read_off(const std::string& path, const std::string& data)
     std::istringstream ss(all);
     long nv, nf, ne;
     if (!(ss >> nv >> nf >> ne) || nv < 0 || nf < 0) bad(path, "missing OFF counts");
+    // Bounded reading: a vertex takes at least 6 characters ("0 0 0\n"), a face at least 8 ("3 0 1 2\n").
+    if (uint64_t(nv) > all.size() / 6 || uint64_t(nf) > all.size() / 8)
+        bad(path, "the OFF counts (" + std::to_string(nv) + " vertices, " + std::to_string(nf) +
+                      " faces) do not fit in the file's " + std::to_string(data.size()) + " bytes (truncated or corrupt)");
     Mesh m;
     m.points.resize(static_cast<size_t>(nv));
     for (long v = 0; v < nv; ++v) {
@@ -472,7 +503,8 @@ Mesh read_off(const std::string& path, const std::string& data)
         std::istringstream ls(rest);
         long n;
         if (!(ls >> n)) { --f; continue; } // blank line
-        poly.resize(static_cast<size_t>(std::max(0L, n)));
+        if (n < 0 || uint64_t(n) > rest.size()) bad(path, "face " + std::to_string(f) + " has an impossible size");
+        poly.resize(static_cast<size_t>(n));
         for (long k = 0; k < n; ++k)
             if (!(ls >> poly[k])) bad(path, "face " + std::to_string(f) + " is incomplete");
         add_polygon(m, poly, path); // trailing colour values are ignored

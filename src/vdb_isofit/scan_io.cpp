@@ -229,6 +229,68 @@ std::string nifti_type_name(int datatype)
     }
 }
 
+/// Bounded reading of a single-file NIfTI (.nii, .nii.gz) before libnifti sees it: libnifti allocates
+/// what the header announces (the extensions up to vox_offset, then every voxel of every volume) before
+/// finding the file short, so a few hundred bytes could make it take gigabytes. Here the header's
+/// vox_offset and voxel bytes are checked against the bytes the (decompressed) stream really holds,
+/// counted without keeping them. Pairs (.hdr/.img) keep libnifti's own checks.
+void check_nifti_size(const std::string& path)
+{
+    if (!(ends_with(path, ".nii") || ends_with(path, ".nii.gz"))) return;
+    gzFile gz = gzopen(path.c_str(), "rb");
+    if (!gz) throw InputError("cannot open '" + path + "'; check the path and permissions");
+    struct Close
+    {
+        gzFile gz;
+        ~Close() { gzclose(gz); }
+    } close{gz};
+    unsigned char h[540] = {0};
+    const int got = gzread(gz, h, sizeof h);
+    if (got < 348) throw InputError("'" + path + "' is too short for a NIfTI header (truncated); re-export the scan");
+    auto swap = [](unsigned char* p, int n) { std::reverse(p, p + n); };
+    int32_t size;
+    std::memcpy(&size, h, 4);
+    bool swapped = false;
+    if (size != 348 && size != 540) {
+        swap(h, 4);
+        std::memcpy(&size, h, 4);
+        swapped = true;
+    }
+    if (size != 348 && size != 540) return; // not NIfTI: is_nifti_file() says so below
+    if (size == 540 && got < 540) throw InputError("'" + path + "' has a truncated NIfTI-2 header; re-export the scan");
+    auto i16 = [&](int at) { unsigned char b[2] = {h[at], h[at + 1]}; if (swapped) swap(b, 2); int16_t v; std::memcpy(&v, b, 2); return int64_t(v); };
+    auto i64 = [&](int at) { unsigned char b[8]; std::memcpy(b, h + at, 8); if (swapped) swap(b, 8); int64_t v; std::memcpy(&v, b, 8); return v; };
+    auto f32 = [&](int at) { unsigned char b[4]; std::memcpy(b, h + at, 4); if (swapped) swap(b, 4); float v; std::memcpy(&v, b, 4); return double(v); };
+    const bool two = size == 540;
+    const int64_t ndim = two ? i64(16) : i16(40);
+    const int64_t bitpix = two ? i16(14) : i16(72);
+    const double voxOffset = two ? double(i64(168)) : f32(108);
+    if (ndim < 1 || ndim > 7 || bitpix <= 0 || bitpix > 256 || !(voxOffset >= 0.0 && voxOffset < 1e15))
+        throw InputError("'" + path + "' has a corrupt NIfTI header (dim[0] " + std::to_string(ndim) + ", bitpix " +
+                         std::to_string(bitpix) + "); re-export the scan");
+    long double voxels = 1;
+    for (int64_t i = 1; i <= ndim; ++i) {
+        const int64_t d = two ? i64(16 + 8 * int(i)) : i16(40 + 2 * int(i));
+        voxels *= (long double)std::max<int64_t>(d, 1);
+    }
+    const long double need = (long double)voxOffset + voxels * (long double)bitpix / 8;
+    if (need > 1e15L)
+        throw InputError("'" + path + "' has a NIfTI header announcing an impossible size; the header is corrupt");
+    // Count the stream's bytes up to `need` without keeping them.
+    uint64_t have = uint64_t(got);
+    unsigned char chunk[1 << 16];
+    while ((long double)have < need) {
+        const int n = gzread(gz, chunk, sizeof chunk);
+        if (n < 0) throw InputError("'" + path + "' is a corrupt gzip stream; re-download the file");
+        if (n == 0) break;
+        have += uint64_t(n);
+    }
+    if ((long double)have < need)
+        throw InputError("'" + path + "' is truncated: its NIfTI header announces " +
+                         std::to_string(uint64_t(need)) + " bytes but the file holds " + std::to_string(have) +
+                         "; re-export or re-download the scan");
+}
+
 /// nifti_image_read() keeps its state in globals and prints to stderr at debug level > 0; the library
 /// must not print, so it runs at level 0, one read at a time.
 std::mutex gNiftiMutex;
@@ -253,6 +315,7 @@ ScanVolume read_nifti(const std::string& path, const ScanReadOptions& options)
     if (kind < 0)
         throw InputError("'" + path + "' is not a NIfTI file (bad header size or magic); give a .nii or "
                          ".nii.gz file");
+    check_nifti_size(path);
     std::unique_ptr<nifti_image, void (*)(nifti_image*)> nim(nifti_image_read(path.c_str(), 1),
                                                              &nifti_image_free);
     if (!nim || !nim->data)
@@ -315,15 +378,27 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
     // gzread reads plain files as they are, so .inr and .inr.gz take the same path.
     gzFile gz = gzopen(path.c_str(), "rb");
     if (!gz) throw InputError("cannot open '" + path + "'; check the path and permissions");
+    // Bounded reading: first the header (at most 64 KiB), then exactly the data bytes it announces, so
+    // a gzip stream inflating far past what the header says (or a header announcing more than the stream
+    // holds) never makes this allocate more than the data really present.
     std::vector<unsigned char> bytes;
-    {
+    bool failed = false;
+    auto readMore = [&](size_t upTo) {
         unsigned char chunk[1 << 16];
-        int got = 0;
-        while ((got = gzread(gz, chunk, sizeof chunk)) > 0) bytes.insert(bytes.end(), chunk, chunk + got);
-        const bool failed = got < 0;
-        gzclose(gz);
-        if (failed) throw InputError("'" + path + "' is a corrupt gzip stream; re-download the file");
-    }
+        while (!failed && bytes.size() < upTo) {
+            const int got = gzread(gz, chunk, unsigned(std::min<size_t>(sizeof chunk, upTo - bytes.size())));
+            if (got < 0) failed = true;
+            if (got <= 0) break;
+            bytes.insert(bytes.end(), chunk, chunk + got);
+        }
+    };
+    struct Close
+    {
+        gzFile gz;
+        ~Close() { gzclose(gz); }
+    } close{gz};
+    readMore(64 * 1024);
+    if (failed) throw InputError("'" + path + "' is a corrupt gzip stream; re-download the file");
     static const char kMagic[] = "#INRIMAGE-4#{";
     if (bytes.size() < sizeof(kMagic) - 1 || std::memcmp(bytes.data(), kMagic, sizeof(kMagic) - 1) != 0)
         throw InputError("'" + path + "' is not an INR file (it does not start with #INRIMAGE-4#{); give an "
@@ -355,16 +430,24 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
                              " that is not a number; the header is corrupt");
         return v;
     };
+    // A dimension: a whole number in [0, 2^31) (a cast of a larger double would be undefined).
+    auto count = [&](const std::string& key, const std::string& value) {
+        const double v = number(key, value);
+        if (!(v >= 0.0 && v < 2147483648.0) || v != std::floor(v))
+            throw InputError("'" + path + "' has an INR header line " + key + "=" + value +
+                             " that is not a voxel count; the header is corrupt");
+        return int64_t(v);
+    };
     while (std::getline(lines, line)) {
         if (!line.empty() && line.back() == '\r') line.pop_back();
         if (line.empty() || line[0] == '#') continue;
         const size_t eq = line.find('=');
         if (eq == std::string::npos) continue;
         const std::string key = line.substr(0, eq), value = line.substr(eq + 1);
-        if (key == "XDIM") dim[0] = int64_t(number(key, value));
-        else if (key == "YDIM") dim[1] = int64_t(number(key, value));
-        else if (key == "ZDIM") dim[2] = int64_t(number(key, value));
-        else if (key == "VDIM") vdim = int64_t(number(key, value));
+        if (key == "XDIM") dim[0] = count(key, value);
+        else if (key == "YDIM") dim[1] = count(key, value);
+        else if (key == "ZDIM") dim[2] = count(key, value);
+        else if (key == "VDIM") vdim = count(key, value);
         else if (key == "VX") vx[0] = number(key, value);
         else if (key == "VY") vx[1] = number(key, value);
         else if (key == "VZ") vx[2] = number(key, value);
@@ -418,7 +501,13 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
         info.notes.push_back("INR rotation RX/RY/RZ dropped");
     }
     raw.dims = {{dim[0], dim[1], dim[2]}};
+    for (int a = 0; a < 3; ++a)
+        if (dim[a] > (1 << 20))
+            throw InputError("'" + path + "' has implausible INR dimensions (" + std::to_string(dim[a]) +
+                             " voxels on one axis); the header is corrupt");
     const size_t need = size_t(dim[0]) * size_t(dim[1]) * size_t(dim[2]) * size_t(raw.bytes);
+    if (bytes.size() - dataOffset < need) readMore(dataOffset + need);
+    if (failed) throw InputError("'" + path + "' is a corrupt gzip stream; re-download the file");
     if (dim[0] > 0 && dim[1] > 0 && dim[2] > 0 && bytes.size() - dataOffset < need)
         throw InputError("'" + path + "' is truncated: its INR header announces " + std::to_string(need) +
                          " data bytes but only " + std::to_string(bytes.size() - dataOffset) +

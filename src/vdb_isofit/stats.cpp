@@ -17,8 +17,10 @@ namespace vdb_isofit {
 
 namespace {
 
-std::string quote(const std::string& s)
+std::string quote(const std::string& raw)
 {
+    // Grid names and warnings come from the input file: printable() first keeps the JSON valid UTF-8.
+    const std::string s = printable(raw);
     std::string out = "\"";
     for (const char c : s) {
         switch (c) {

@@ -4,6 +4,7 @@
 #include "vdb_isofit/volume.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/vdb_check.h"
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Count.h>
@@ -63,16 +64,31 @@ void check_readable(const std::string& path)
     if (!in) throw InputError("cannot read " + quote(path) + ": permission denied or unreadable; check its permissions");
 }
 
-/// Open a .vdb with delayed loading off (see volume.h: honest read timings, truncation caught here).
-void open_file(openvdb::io::File& file, const std::string& path)
+/// Open a .vdb after its structural check. `delayLoad`: leaf buffers stay in the memory-mapped file
+/// until load_leaves() reads them in parallel (read_volume); safe only because check_vdb_file() proved
+/// every buffer's offsets, sizes and OpenVDB's delayed-load table consistent with the file.
+void open_file(openvdb::io::File& file, const std::string& path, bool delayLoad = false)
 {
     check_readable(path);
+    // Bounded reading: OpenVDB trusts every count and length in the file, so its structure is checked
+    // against the file's size first (a few flipped bytes otherwise make it allocate gigabytes or hang).
+    check_vdb_file(path);
     try {
-        file.open(/*delayLoad=*/false);
+        file.open(delayLoad);
     } catch (const std::exception& e) {
         throw InputError(quote(path) + " is not a readable .vdb file (" + std::string(e.what()) +
                          "); pass an OpenVDB .vdb file");
     }
+}
+
+/// Read every delay-loaded leaf buffer now, in parallel over leaves (each leaf decodes its own block
+/// from the mapped file), so that the read stage is the whole I/O and a bad block fails here. Measured
+/// on the 256^3 CT vessel: see docs/BENCHMARKS.md ("read").
+template<typename GridT>
+void load_leaves(GridT& grid)
+{
+    openvdb::tree::LeafManager<typename GridT::TreeType> leaves(grid.tree());
+    leaves.foreach([](typename GridT::TreeType::LeafNodeType& leaf, size_t) { leaf.buffer().data(); });
 }
 
 std::string describe(const openvdb::GridBase& g)
@@ -124,7 +140,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
 {
     const tbb::tick_count t0 = tbb::tick_count::now();
     openvdb::io::File file(path);
-    open_file(file, path);
+    open_file(file, path, /*delayLoad=*/true);
 
     openvdb::GridBase::Ptr grid;
     try {
@@ -153,6 +169,8 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
                                  "); convert the volume to a float grid");
         }
         grid = file.readGrid(chosen);
+        if (auto fg = openvdb::GridBase::grid<openvdb::FloatGrid>(grid)) load_leaves(*fg);
+        else if (auto dg = openvdb::GridBase::grid<openvdb::DoubleGrid>(grid)) load_leaves(*dg);
     } catch (const InputError&) {
         throw;
     } catch (const std::exception& e) {

@@ -30,9 +30,9 @@
 ///   parts (the CGAL CT skull: 1 component / genus 4 against OpenVDB MC's 2 / 2 on the input).
 /// - Non-linear (frustum) transforms are rejected with an InputError.
 ///
-/// Reading disables io::File's delayed loading: the whole grid is read inside read_volume(), so that the
-/// "read" stage time is the true I/O cost and a truncated file fails here, with a clear message, instead of
-/// at the first voxel access somewhere in a later stage.
+/// Reading is bounded: the file's structure is checked against its size first (vdb_check.h), so a corrupt file fails at
+/// once with an InputError and OpenVDB never allocates more than a small multiple of the file; the grid is then read with
+/// delayed loading and every leaf decoded in read_volume(), in parallel over leaves (the read stage is the whole I/O).
 ///
 /// Paper: section 3 (the input f^0 and the iso-value v).
 
