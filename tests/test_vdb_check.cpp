@@ -5,6 +5,7 @@
 
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/mesh_io.h"
+#include "vdb_isofit/printable.h"
 #include "vdb_isofit/scan_io.h"
 #include "vdb_isofit/vdb_check.h"
 #include "vdb_isofit/volume.h"
@@ -71,8 +72,6 @@ TEST_CASE("printable: control bytes and broken UTF-8 escaped, text and valid UTF
     CHECK(printable("\xff\xc3(\xe2\x82") == "\\xff\\xc3(\\xe2\\x82");           // invalid, truncated
     CHECK(printable("\xc0\xaf\xed\xa0\x80") == "\\xc0\\xaf\\xed\\xa0\\x80");    // overlong, surrogate
     CHECK(printable(std::string("\0x", 2)) == "\\x00x");
-    // Every Error escapes its message.
-    CHECK(std::string(InputError("bad \x1b[31m name").what()) == "bad \\x1b[31m name");
 }
 
 TEST_CASE("check_vdb: files OpenVDB writes pass, with every compression and half floats", "[vdb_check]")

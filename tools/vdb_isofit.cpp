@@ -5,6 +5,7 @@
 #include "cli_args.h"
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 #include "vdb_isofit/fit.h"
 #include "vdb_isofit/mesh_io.h"
 #include "vdb_isofit/pyramid.h"
@@ -302,10 +303,11 @@ int main(int argc, char* argv[])
         openvdb::initialize();
         return run(o);
     } catch (const vdb_isofit::OptionError& e) {
-        std::cerr << "vdb_isofit: " << e.what() << " (see vdb_isofit --help)\n";
+        std::cerr << "vdb_isofit: " << vdb_isofit::printable(e.what()) << " (see vdb_isofit --help)\n";
         return 2;
     } catch (const vdb_isofit::Error& e) {
-        std::cerr << "vdb_isofit: error: " << e.what() << "\n";
+        // Messages quote grid names, header fields and OpenVDB's text about the file: escaped.
+        std::cerr << "vdb_isofit: error: " << vdb_isofit::printable(e.what()) << "\n";
         return 1;
     } catch (const std::exception& e) {
         std::cerr << "vdb_isofit: internal error: " << vdb_isofit::printable(e.what()) << "\n";

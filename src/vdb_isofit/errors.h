@@ -6,24 +6,14 @@
 
 #include <stdexcept>
 #include <string>
-#include <string_view>
 
 namespace vdb_isofit {
 
-/// `text` safe to print on a terminal or in a log: every byte that is an ASCII control character (below
-/// 0x20, and 0x7f) or not part of a well-formed UTF-8 sequence is written as `\xNN`; printable ASCII and
-/// valid UTF-8 (accented paths) stay as they are. Bytes of a corrupt file (grid names, header fields,
-/// OpenVDB's messages quoting them) reach messages only through this, because every Error applies it.
-/// Cost O(text size).
-std::string printable(std::string_view text);
-
-/// Base of every exception the library throws. The message is passed through printable(), so no raw
-/// byte of an input file can reach stderr through what().
+/// Base of every exception the library throws.
 class Error : public std::runtime_error
 {
 public:
-    explicit Error(const std::string& what) : std::runtime_error(printable(what)) {}
-    explicit Error(const char* what) : Error(std::string(what)) {}
+    using std::runtime_error::runtime_error;
 };
 
 /// The input is unusable: missing or unreadable file, not a .vdb, truncated, no such grid,

@@ -1,6 +1,7 @@
 #include "vdb_isofit/mesh_io.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <algorithm>
 #include <cctype>
@@ -154,7 +155,7 @@ void write_atomically(const std::string& path, const std::string& data)
 
 [[noreturn]] void bad(const std::string& path, const std::string& what)
 {
-    throw InputError("cannot read mesh " + path + ": " + what);
+    throw InputError("cannot read mesh " + path + ": " + printable(what)); // `what` may quote file lines
 }
 
 std::string slurp(const std::string& path)

@@ -1,6 +1,7 @@
 #include "vdb_isofit/scan_io.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <nifti2_io.h>
 #include <openvdb/tools/Dense.h>
@@ -426,7 +427,7 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
         std::istringstream s(value);
         double v;
         if (!(s >> v) || !std::isfinite(v))
-            throw InputError("'" + path + "' has an INR header line " + key + "=" + value +
+            throw InputError("'" + path + "' has an INR header line " + printable(key + "=" + value) +
                              " that is not a number; the header is corrupt");
         return v;
     };
@@ -434,7 +435,7 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
     auto count = [&](const std::string& key, const std::string& value) {
         const double v = number(key, value);
         if (!(v >= 0.0 && v < 2147483648.0) || v != std::floor(v))
-            throw InputError("'" + path + "' has an INR header line " + key + "=" + value +
+            throw InputError("'" + path + "' has an INR header line " + printable(key + "=" + value) +
                              " that is not a voxel count; the header is corrupt");
         return int64_t(v);
     };
@@ -482,13 +483,13 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
              (bits == 8 || bits == 16 || bits == 32 || bits == 64))
         raw.type = std::string(type[0] == 'u' ? "uint" : "int") + std::to_string(bits);
     else
-        throw InputError("'" + path + "' has INR TYPE='" + type + "' PIXSIZE=" + std::to_string(bits) +
+        throw InputError("'" + path + "' has INR TYPE='" + printable(type) + "' PIXSIZE=" + std::to_string(bits) +
                          " bits, which is not supported; use float (32/64) or (un)signed fixed (8..64)");
     raw.bytes = bits / 8;
     if (cpu.empty() || cpu == "decm" || cpu == "alpha" || cpu == "pc") info.bigEndian = false;
     else if (cpu == "sun" || cpu == "sgi") info.bigEndian = true;
     else
-        throw InputError("'" + path + "' has INR CPU='" + cpu + "', which is not a known byte order; use "
+        throw InputError("'" + path + "' has INR CPU='" + printable(cpu) + "', which is not a known byte order; use "
                          "decm/alpha/pc (little endian) or sun/sgi (big endian)");
     if (cpu.empty()) info.notes.push_back("INR header has no CPU line: little endian assumed");
     const uint16_t probe = 1;

@@ -4,6 +4,7 @@
 #include "vdb_isofit/stats.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <cmath>
 #include <cstdio>

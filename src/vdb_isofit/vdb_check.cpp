@@ -8,6 +8,7 @@
 #include "vdb_isofit/vdb_check.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <openvdb/Grid.h>
 #include <openvdb/io/DelayedLoadMetadata.h>
@@ -42,7 +43,7 @@ public:
 
     [[noreturn]] void fail(const std::string& what) const
     {
-        throw InputError("'" + mLabel + "' is not a valid .vdb file: " + what + " (at byte " +
+        throw InputError("'" + mLabel + "' is not a valid .vdb file: " + printable(what) + " (at byte " +
                          std::to_string(mPos) + " of " + std::to_string(mFull) +
                          "); the file is truncated or corrupt, re-export or re-download it");
     }

@@ -4,6 +4,7 @@
 #include "vdb_isofit/volume.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 #include "vdb_isofit/vdb_check.h"
 
 #include <openvdb/io/File.h>
@@ -28,7 +29,7 @@ namespace vdb_isofit {
 
 namespace {
 
-std::string quote(const std::string& s) { return "'" + s + "'"; }
+std::string quote(const std::string& s) { return "'" + printable(s) + "'"; }
 
 std::string fmt(double v)
 {
@@ -76,7 +77,7 @@ void open_file(openvdb::io::File& file, const std::string& path, bool delayLoad 
     try {
         file.open(delayLoad);
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is not a readable .vdb file (" + std::string(e.what()) +
+        throw InputError(quote(path) + " is not a readable .vdb file (" + printable(e.what()) +
                          "); pass an OpenVDB .vdb file");
     }
 }
@@ -93,7 +94,7 @@ void load_leaves(GridT& grid)
 
 std::string describe(const openvdb::GridBase& g)
 {
-    return g.getName() + " [" + g.valueType() + "]";
+    return printable(g.getName()) + " [" + printable(g.valueType()) + "]";
 }
 
 /// phi = s (f - iso), in place, over every value (active and inactive, voxels and tiles) and background.
@@ -129,7 +130,7 @@ std::vector<std::string> list_grids(const std::string& path)
         auto grids = file.readAllGridMetadata();
         for (const auto& g : *grids) names.push_back(describe(*g));
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is truncated or corrupt (" + std::string(e.what()) +
+        throw InputError(quote(path) + " is truncated or corrupt (" + printable(e.what()) +
                          "); re-export the file");
     }
     file.close();
@@ -174,7 +175,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
     } catch (const InputError&) {
         throw;
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is truncated or corrupt (" + std::string(e.what()) +
+        throw InputError(quote(path) + " is truncated or corrupt (" + printable(e.what()) +
                          "); re-export or re-download the file");
     }
     file.close();

@@ -1,7 +1,7 @@
-/// @file errors.cpp
-/// printable() (see errors.h): the one escaping of file bytes before they reach a message.
+/// @file printable.cpp
+/// printable() (see printable.h).
 
-#include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 namespace vdb_isofit {
 
