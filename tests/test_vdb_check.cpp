@@ -136,7 +136,7 @@ TEST_CASE("check_vdb: every cut of a file fails at once, and hostile counts and 
     std::memcpy(&bad[uuidEnd], &huge, 4); // file metadata count
     CHECK_THAT(message_of([&] { check(bad); }), Catch::Contains("metadata items"));
     bad = whole;
-    std::memcpy(&bad[uuidEnd + 4], &huge, 4); // length of the first metadata name
+    std::memcpy(&bad[uuidEnd + 8], &huge, 4); // length of the first grid name (no file metadata, 1 grid)
     CHECK_THAT(message_of([&] { check(bad); }), Catch::Contains("bytes but only"));
     // The root's child count, found after the topology's buffer count and background.
     const VdbLayout layout = check(whole);
