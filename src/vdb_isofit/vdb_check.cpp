@@ -412,7 +412,7 @@ VdbLayout check_vdb_bytes(const unsigned char* data, size_t size, const std::str
     out.fileBytes = size;
     const int64_t magic = c.get<int64_t>("magic number");
     if (magic != int64_t(openvdb::OPENVDB_MAGIC))
-        throw InputError("'" + label + "' is not a .vdb file (no OpenVDB magic number); pass an OpenVDB .vdb file");
+        throw InputError("'" + label + "' is not a readable .vdb file (no OpenVDB magic number); pass an OpenVDB .vdb file");
     out.fileVersion = c.get<uint32_t>("file version");
     if (out.fileVersion < openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION ||
         out.fileVersion > openvdb::OPENVDB_FILE_VERSION)
