@@ -6,6 +6,7 @@
 #include "vdb_isofit/output_file.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <cmath>
 #include <cstdio>
@@ -19,8 +20,10 @@ namespace vdb_isofit {
 
 namespace {
 
-std::string quote(const std::string& s)
+std::string quote(const std::string& raw)
 {
+    // Grid names and warnings come from the input file: printable() first keeps the JSON valid UTF-8.
+    const std::string s = printable(raw);
     std::string out = "\"";
     for (const char c : s) {
         switch (c) {
