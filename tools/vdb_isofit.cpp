@@ -52,10 +52,11 @@ const char* kUsage =
     "  --write-pyramid FILE.vdb write every pyramid level and distance field (level 0: density and\n"
     "                           surface, as Blender and Houdini expect; then density_l<l>, distance_l<l>)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
-    "  --path auto|paper|topology  coarse-to-fine route (default auto: the paper's pyramid, unless the\n"
-    "                           topology guard refused levels or its max error exceeds 1 voxel; then a base\n"
-    "                           map of the full-resolution surface, which keeps its topology)\n"
-    "  --coarsen-base           (implies --path paper unless --path is given) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
+    "  --path paper|auto|topology  coarse-to-fine route (default paper: the paper's pyramid; auto: the\n"
+    "                           pyramid unless the topology guard refused levels or its max error exceeds\n"
+    "                           1 voxel, then a base map of the full-resolution surface, which keeps its\n"
+    "                           topology but not yet the triangle shape; topology: always the base map)\n"
+    "  --coarsen-base           (with --path paper) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
     "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
     "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
     "  --resample-anisotropic   resample non-cubic voxels to cubic (default: fit on the input's own\n"
@@ -90,7 +91,7 @@ struct CliOptions
     std::string baseMesh;               ///< --base-mesh FILE
     bool resampleAnisotropic = false;   ///< --resample-anisotropic
     bool coarsenBase = false;           ///< --coarsen-base
-    std::string path;                   ///< --path, empty = auto (paper with --coarsen-base)
+    std::string path;                   ///< --path, empty = paper
     bool quiet = false;
     bool help = false;
     bool version = false;
@@ -227,8 +228,8 @@ int run(const CliOptions& o)
         eo.fit.progress = progress;
         eo.coarsenGuardedBase = o.coarsenBase;
         eo.path = o.path == "topology" ? FitPath::Topology
-                  : o.path == "paper" || (o.path.empty() && o.coarsenBase) ? FitPath::Paper
-                                                                           : FitPath::Auto;
+                  : o.path == "auto"   ? FitPath::Auto
+                                       : FitPath::Paper;
         FitResult res = extract(vol, pyr, fields, eo);
         res.stats.input = o.input;
         res.stats.secondsDistance = ds.secondsTotal;

@@ -162,7 +162,11 @@ enum class FitPath
 /// Options of the whole pipeline (extract()).
 struct ExtractOptions
 {
-    FitPath path = FitPath::Auto; ///< see FitPath
+    /// see FitPath. Paper by default: the topology path keeps MC's components and genus but, as measured
+    /// (docs/TOPOLOGY_PATH.md; brain 22% of MC's triangles with 3/16 = MC, but 25% of angles under 30 deg
+    /// and 881 folded edges; skull 11.9% under 30 deg, 61 folded edges), misses the shape targets, so it is
+    /// opt-in (Auto or Topology) until it meets them
+    FitPath path = FitPath::Paper;
     /// Auto: the paper path's output is replaced by the topology path's when its max face-sample error
     /// against S^0 exceeds this, voxels of level 0 (> 0; the issue-8 target is 1 voxel; the synthetic cases
     /// measure 0.13-0.40)
