@@ -132,8 +132,7 @@ TEST_CASE("a write failing mid-file (ENOSPC) throws a clear OutputError and leav
     }
     // The written pyramid is a whole .vdb (the archive goes through the checked stream).
     w.pyramid();
-    VolumeOptions vo;
-    vo.gridName = "density_l0";
+    VolumeOptions vo; // level 0 is the file's first grid (named density or surface, vdb_io.h)
     const Volume back = read_volume(w.dir + "/out.vdb", vo);
     CHECK(back.activeVoxels == w.vol.activeVoxels);
 }

@@ -204,13 +204,15 @@ TEST_CASE("check_vdb: 300 copies with bytes flipped, inserted or deleted near th
     CHECK(errors > 200);
 }
 
-TEST_CASE("fuzz regressions: every minimized input in tests/fuzz/regressions ends in a typed error or a read",
+TEST_CASE("fuzz corpus: every seed (and every minimized regression input) ends in a typed error or a read",
           "[vdb_check][errors]")
 {
     namespace fs = std::filesystem;
-    const fs::path dir = fs::path(VDB_ISOFIT_SOURCE_DIR) / "tests" / "fuzz" / "regressions";
+    // tests/fuzz/<reader>/ holds the seed corpora; minimized crash inputs join them as regressions.
+    const fs::path dir = fs::path(VDB_ISOFIT_SOURCE_DIR) / "tests" / "fuzz";
     size_t files = 0;
-    for (const auto& entry : fs::directory_iterator(dir)) {
+    for (const auto& entry : fs::recursive_directory_iterator(dir)) {
+        if (!entry.is_regular_file()) continue;
         const std::string name = entry.path().filename().string();
         if (name == "README.md") continue;
         CAPTURE(name);
@@ -234,4 +236,5 @@ TEST_CASE("fuzz regressions: every minimized input in tests/fuzz/regressions end
             CHECK(printable(e.what()) == e.what());
         }
     }
+    CHECK(files >= 6); // one seed per reader at least: the corpus was found
 }
