@@ -20,7 +20,7 @@ for t in "${TARGETS[@]}"; do
   [[ " ${ALL[*]} " == *" $t "* ]] || { echo "fuzz.sh: unknown target '$t' (one of: ${ALL[*]} all)" >&2; exit 2; }
 done
 
-command -v clang++ >/dev/null || { echo "fuzz.sh: clang++ is missing; run scripts/install_deps.sh" >&2; exit 2; }
+command -v clang++ >/dev/null || { echo "fuzz.sh: clang++ is missing; run scripts/install_deps.sh --fuzz" >&2; exit 2; }
 export CCACHE_DIR=${CCACHE_DIR:-$HOME/.ccache}
 LAUNCHER=()
 command -v ccache >/dev/null && LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)

@@ -5,6 +5,7 @@
 #   --bench  also the full benchmark's primal marching-cubes reference: python3-vtk9 (VTK's flying edges; 45
 #            packages with Qt5 and Open MPI, ~200 MB installed), which CI does not need: bench-smoke skips the
 #            primal reference when VTK is missing, `python3 bench/run_bench.py` (a full run) requires it.
+#   --fuzz   also clang and libclang-rt-14-dev (libFuzzer and the sanitizer runtimes) for scripts/fuzz.sh.
 #   --with-blender  also Debian's Blender (3.4), for the blender-import test (skipped without it). Measured
 #                   here: 180 packages, 215 MB download, 713 MB on disk, 6 min 16 s on a busy machine.
 set -euo pipefail
@@ -13,7 +14,8 @@ for arg in "$@"; do
   case "$arg" in
     --bench) PKGS+=(python3-vtk9) ;;
     --with-blender) PKGS+=(blender) ;;
-    *) echo "install_deps: unknown option '$arg' (use --bench and/or --with-blender)" >&2; exit 2 ;;
+    --fuzz) PKGS+=(clang libclang-rt-14-dev) ;;
+    *) echo "install_deps: unknown option '$arg' (use --bench, --with-blender and/or --fuzz)" >&2; exit 2 ;;
   esac
 done
 missing=()
