@@ -1,5 +1,6 @@
 cmake_minimum_required(VERSION 3.18)
-project(vdb_isofit VERSION 0.1.0 LANGUAGES CXX)
+# C: ITKConfig.cmake loads every ITK module, and its HDF5 check compiles a C test.
+project(vdb_isofit VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -23,14 +24,22 @@ target_include_directories(vdb_isofit PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/src>
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(vdb_isofit PUBLIC OpenVDB::openvdb TBB::tbb Threads::Threads)
-# Scan input (scan_io.cpp): NIfTI through Debian's libnifti2-dev (nifti2_io.h reads NIfTI-1 and -2). Its
-# installed CMake package names library paths that do not exist on Debian, so find the files directly.
+# Scan input (scan_io.h): ITK 5.2 (Debian libinsighttoolkit5-dev) reads NRRD, MetaImage, MINC and DICOM
+# (GDCM); only its IO modules are used. INR (no ITK reader) is parsed in scan_io.cpp with zlib; NIfTI is read
+# with libnifti2 (scan_io.h says why not with ITK). ITKIONIFTI must stay out: its bundled libITKniftiio
+# exports the same symbols as libnifti2 (nifti_image_read, ...) with NIfTI-1 layouts.
+set(VDB_ISOFIT_ITK_MODULES ITKCommon ITKIOImageBase ITKIONRRD ITKIOMeta ITKIOGDCM ITKIOMINC)
+find_package(ITK 5.2 REQUIRED COMPONENTS ${VDB_ISOFIT_ITK_MODULES})
+# NIfTI through Debian's libnifti2-dev (nifti2_io.h reads NIfTI-1 and -2). Its installed CMake package names
+# library paths that do not exist on Debian, so find the files directly.
 find_path(VDB_ISOFIT_NIFTI_INCLUDE_DIR nifti2_io.h PATH_SUFFIXES nifti REQUIRED)
 find_library(VDB_ISOFIT_NIFTI2_LIBRARY NAMES nifti2 REQUIRED)
 find_library(VDB_ISOFIT_ZNZ_LIBRARY NAMES znz REQUIRED)
 find_package(ZLIB REQUIRED)
 target_include_directories(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})
 target_link_libraries(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY})
+target_include_directories(vdb_isofit SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})
+target_link_libraries(vdb_isofit PRIVATE ${ITK_LIBRARIES})
 # zlib is public: the INR reader uses it, and the tests write gzip-compressed scans with it.
 target_link_libraries(vdb_isofit PUBLIC ZLIB::ZLIB)
 target_compile_definitions(vdb_isofit PUBLIC VDB_ISOFIT_VERSION="${PROJECT_VERSION}")

@@ -3,7 +3,7 @@
 # already present are skipped, and apt-get runs only when something is missing. The list is checked
 # on a bare Debian 12 (debootstrap minbase) root: FindOpenVDB.cmake also needs Boost iostreams and zlib headers.
 set -euo pipefail
-PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3)
+PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev libinsighttoolkit5-dev time python3)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -5,6 +5,9 @@ file(GLOB VDB_ISOFIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/
 file(GLOB VDB_ISOFIT_TEST_HELPERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/helpers*.cpp)
 add_executable(vdb_isofit_tests main.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
+# The format tests write their scans with ITK's and GDCM's own writers (test_scan_formats.cpp).
+target_include_directories(vdb_isofit_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS} ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})
+target_link_libraries(vdb_isofit_tests PRIVATE ${ITK_LIBRARIES} ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY})
 target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"
   VDB_ISOFIT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")

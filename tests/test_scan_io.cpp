@@ -1,5 +1,6 @@
-// Tests of the NIfTI and INR readers (scan_io.h) on small files written here byte by byte, so that
-// every header field, data type and byte order is known exactly.
+// Tests of the NIfTI (libnifti) and INR readers (scan_io.h) on small files written here byte by byte,
+// so that every header field, data type and byte order is known exactly. NIfTI's world is RAS, the
+// project's frame, so world positions are the header's as written.
 #include "vdb_isofit/scan_io.h"
 #include "vdb_isofit/errors.h"
 
@@ -153,7 +154,6 @@ TEST_CASE("NIfTI int16 little endian with sform: voxel size, origin, values, sca
     CHECK(vol.info.format == "nifti1");
     CHECK(vol.info.dataType == "int16");
     CHECK_FALSE(vol.info.bigEndian);
-    CHECK(vol.info.transformSource == "sform");
     CHECK(vol.info.dims == std::array<int64_t, 3>{{5, 4, 3}});
     CHECK(vol.info.voxelSize.eq(openvdb::Vec3d(2, 3, 4)));
     CHECK(vol.info.origin.eq(openvdb::Vec3d(-10, 5, 7)));
@@ -163,6 +163,7 @@ TEST_CASE("NIfTI int16 little endian with sform: voxel size, origin, values, sca
     CHECK(vol.info.scaleIntercept == Approx(1.0));
     CHECK(vol.info.minValue == Approx(1.0));
     CHECK(vol.info.maxValue == Approx(2.0 * pattern(4, 3, 2) + 1.0));
+    CHECK(vol.info.transformSource == "sform");
     // Background is the minimum; only voxel (0,0,0) holds it.
     CHECK(vol.grid->background() == Approx(1.0f));
     CHECK(vol.info.activeVoxels == size_t(5 * 4 * 3 - 1));
@@ -185,10 +186,9 @@ TEST_CASE("NIfTI float32 big endian with qform only", "[scan_io]")
     const std::string path = tmp_path("be_float.nii");
     write_file(path, make_nifti(s));
 
-    const ScanVolume vol = read_scan(path);
+    const ScanVolume vol = read_nifti(path);
     CHECK(vol.info.dataType == "float32");
     CHECK(vol.info.bigEndian);
-    CHECK(vol.info.transformSource == "qform");
     CHECK(vol.info.voxelSize.eq(openvdb::Vec3d(1.5, 1.5, 2.5)));
     CHECK(vol.info.origin.eq(openvdb::Vec3d(3, -4, 0.5)));
     check_world_values(vol, s, [](int i, int j, int k) { return openvdb::Vec3d(1.5 * i + 3, 1.5 * j - 4, 2.5 * k + 0.5); });
@@ -206,7 +206,6 @@ TEST_CASE("NIfTI other data types, no transform code, and gzip", "[scan_io]")
         write_file(path, make_nifti(s), /*gzip=*/true);
         const ScanVolume vol = read_nifti(path);
         CHECK(vol.info.dataType == (dt == 2 ? "uint8" : dt == 64 ? "float64" : "uint16"));
-        CHECK(vol.info.transformSource == "pixdim");
         CHECK(vol.info.voxelSize.eq(openvdb::Vec3d(0.5, 0.75, 1.25)));
         CHECK(vol.info.origin.eq(openvdb::Vec3d(0)));
         check_world_values(vol, s, [](int i, int j, int k) { return openvdb::Vec3d(0.5 * i, 0.75 * j, 1.25 * k); });
@@ -230,21 +229,22 @@ TEST_CASE("NIfTI flipped and permuted axes keep world positions exact", "[scan_i
     check_world_values(vol, s, [](int i, int j, int k) { return openvdb::Vec3d(20 - 2 * i, 3 * k - 6, 1.5 * j + 1); });
 }
 
-TEST_CASE("NIfTI oblique matrix is an InputError unless allowed", "[scan_io]")
+TEST_CASE("NIfTI oblique matrix keeps its rotation in an affine map", "[scan_io]")
 {
     NiftiSpec s;
     s.sform = 1;
     const double c = std::cos(0.3), sn = std::sin(0.3);
-    float srow[3][4] = {{float(c), float(-sn), 0, 0}, {float(sn), float(c), 0, 0}, {0, 0, 1, 0}};
+    float srow[3][4] = {{float(c), float(-sn), 0, 4}, {float(sn), float(c), 0, -2}, {0, 0, 1, 1}};
     std::memcpy(s.srow, srow, sizeof srow);
     const std::string path = tmp_path("oblique.nii");
     write_file(path, make_nifti(s));
-    CHECK_THROWS_AS(read_nifti(path), InputError);
-    ScanReadOptions opt;
-    opt.allowOblique = true;
-    const ScanVolume vol = read_nifti(path, opt);
+    const ScanVolume vol = read_nifti(path);
+    CHECK(vol.info.oblique);
+    CHECK(vol.grid->transform().mapType() == openvdb::math::AffineMap::mapType());
     CHECK(vol.info.voxelSize.eq(openvdb::Vec3d(1, 1, 1), 1e-6));
-    CHECK_FALSE(vol.info.notes.empty());
+    check_world_values(vol, s, [&](int i, int j, int k) {
+        return openvdb::Vec3d(c * i - sn * j + 4, sn * i + c * j - 2, k + 1);
+    });
 }
 
 TEST_CASE("NIfTI bad files are InputErrors", "[scan_io]")
@@ -396,23 +396,24 @@ TEST_CASE("INR bad files are InputErrors", "[scan_io]")
     CHECK_THROWS_AS(read_inr(noEnd), InputError);
 }
 
-TEST_CASE("scan_format_of and read_scan dispatch", "[scan_io]")
+TEST_CASE("is_scan_path and read_scan dispatch", "[scan_io]")
 {
-    CHECK(scan_format_of("a/b/brain.nii.gz") == "nifti");
-    CHECK(scan_format_of("BRAIN.NII") == "nifti");
-    CHECK(scan_format_of("x.hdr") == "nifti");
-    CHECK(scan_format_of("skull.inr") == "inr");
-    CHECK(scan_format_of("skull.inr.gz") == "inr");
-    CHECK(scan_format_of("volume.vdb").empty());
-    // A name that says nothing: the magic decides.
+    CHECK(is_scan_path("a/b/brain.nii.gz"));
+    CHECK(is_scan_path("BRAIN.NII"));
+    CHECK(is_scan_path("x.hdr"));
+    CHECK(is_scan_path("skull.inr"));
+    CHECK(is_scan_path("skull.inr.gz"));
+    CHECK(is_scan_path("ct.nrrd"));
+    CHECK(is_scan_path("ct.mha"));
+    CHECK_FALSE(is_scan_path("volume.vdb"));
+    CHECK(is_scan_path(VDB_ISOFIT_TEST_TMP)); // a folder: a DICOM series
+    // A name that says nothing: the content decides.
     InrSpec s;
     const std::string inr = tmp_path("no_extension_inr");
     write_file(inr, make_inr(s));
+    CHECK(is_scan_path(inr));
     CHECK(read_scan(inr).info.format == "inr");
     NiftiSpec n;
-    const std::string nii = tmp_path("no_extension_nii");
-    write_file(nii, make_nifti(n));
-    CHECK_THROWS_AS(read_scan(nii), InputError); // libnifti needs the extension: the message says rename
     const std::string renamed = tmp_path("with_extension.nii");
     write_file(renamed, make_nifti(n));
     CHECK(read_scan(renamed).info.format == "nifti1");

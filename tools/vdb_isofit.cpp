@@ -31,16 +31,20 @@
 namespace {
 
 const char* kUsage =
-    "usage: vdb_isofit INPUT.vdb [-o OUT.{ply,obj,off}] [options]\n"
+    "usage: vdb_isofit INPUT [-o OUT.{ply,obj,off}] [options]\n"
     "\n"
     "Extract the iso-surface of a volume as a semi-regular triangle mesh (hierarchical fitting on a\n"
     "max-dilation pyramid of the volume).\n"
+    "INPUT: an OpenVDB .vdb, a scan (NIfTI .nii/.nii.gz/.hdr, NRRD .nrrd/.nhdr, MetaImage .mha/.mhd,\n"
+    "MINC .mnc, DICOM file, INR .inr) or a folder holding a DICOM series. Scans are placed in RAS (mm).\n"
     "\n"
     "options:\n"
     "  -o, --output FILE        mesh to write: .ply (binary), .obj or .off\n"
     "  --grid NAME              grid to read (default: the first float or double grid)\n"
-    "  --iso V                  iso-value in the grid's units (default: the grid's iso_value metadata,\n"
-    "                           else 0 for level sets and the midpoint of the value range for fog volumes)\n"
+    "  --iso V|auto             iso-value in the grid's units (default: the grid's iso_value metadata,\n"
+    "                           else 0 for level sets and the midpoint of the value range for fog volumes);\n"
+    "                           auto: the Otsu threshold of the histogram (printed and in --stats)\n"
+    "  --series UID             DICOM folder with several series: the one to read (the error lists them)\n"
     "  --levels N               pyramid levels incl. the input (default 0 = automatic, with a topology guard)\n"
     "  --epsilon E              refinement tolerance in world units\n"
     "  --epsilon-voxels E       refinement tolerance in voxels of the input (default 0.2)\n"
@@ -60,6 +64,7 @@ const char* kUsage =
     "\n"
     "examples:\n"
     "  vdb_isofit scan.vdb -o scan.ply --iso 500\n"
+    "  vdb_isofit ct_series/ -o ct.ply --iso auto\n"
     "  vdb_isofit bunny_ls.vdb -o bunny.obj --epsilon-voxels 0.1 --stats bunny.json\n"
     "  vdb_isofit ct.vdb --grid density --iso 1200 --levels 4 --write-pyramid ct_levels.vdb\n"
     "\n"
@@ -74,6 +79,8 @@ struct CliOptions
     std::string output;                 ///< -o; empty = no mesh
     std::string grid;                   ///< --grid
     std::optional<double> iso;          ///< --iso, input units
+    bool isoAuto = false;               ///< --iso auto
+    std::string series;                 ///< --series UID
     int levels = 0;                     ///< --levels, 0 = automatic
     std::optional<double> epsilon;      ///< --epsilon, world units
     std::optional<double> epsilonVoxels; ///< --epsilon-voxels, voxels of level 0
@@ -107,7 +114,12 @@ CliOptions parse_args(int argc, char* argv[])
         else if (a.is("--version")) o.version = true;
         else if (a.is("-o", "--output")) o.output = a.value();
         else if (a.is("--grid")) o.grid = a.value();
-        else if (a.is("--iso")) o.iso = a.number();
+        else if (a.is("--iso")) {
+            const std::string v = a.value();
+            if (v == "auto") o.isoAuto = true;
+            else o.iso = vdb_isofit::cli::parse_number("--iso", v);
+        }
+        else if (a.is("--series")) o.series = a.value();
         else if (a.is("--levels")) o.levels = a.integer(0, 16);
         else if (a.is("--epsilon")) o.epsilon = a.number();
         else if (a.is("--epsilon-voxels")) o.epsilonVoxels = a.number();
@@ -122,7 +134,7 @@ CliOptions parse_args(int argc, char* argv[])
         else a.positional({&o.input});
     }
     if (o.help || o.version) return o;
-    if (o.input.empty()) throw UsageError("no input given: pass INPUT.vdb");
+    if (o.input.empty()) throw UsageError("no input given: pass INPUT (a .vdb, a scan file or a DICOM folder)");
     if (o.epsilon && o.epsilonVoxels) throw UsageError("give --epsilon or --epsilon-voxels, not both");
     if (o.epsilon && !(*o.epsilon > 0)) throw UsageError("--epsilon needs a value > 0");
     if (o.epsilonVoxels && !(*o.epsilonVoxels > 0)) throw UsageError("--epsilon-voxels needs a value > 0");
@@ -154,6 +166,15 @@ std::string fixed(double v, int digits = 3)
     return os.str();
 }
 
+/// The frame the mesh's coordinates are in, for its header (README "World frame").
+std::string world_frame_comment(const vdb_isofit::Volume& vol)
+{
+    if (vol.worldFrame == "RAS")
+        return "world frame: RAS (+x patient right, +y anterior, +z superior), mm; iso " + fixed(vol.iso, 6);
+    if (!vol.worldFrame.empty()) return "world frame: " + vol.worldFrame + "; iso " + fixed(vol.iso, 6);
+    return "world frame: the input grid's world (its transform), iso " + fixed(vol.iso, 6);
+}
+
 int run(const CliOptions& o)
 {
     using namespace vdb_isofit;
@@ -170,6 +191,8 @@ int run(const CliOptions& o)
     VolumeOptions vo;
     vo.gridName = o.grid;
     vo.iso = o.iso;
+    vo.isoAuto = o.isoAuto;
+    vo.series = o.series;
     if (o.resampleAnisotropic) vo.anisotropy = Anisotropy::Resample;
     const Volume vol = read_volume(o.input, vo);
     for (const auto& w : vol.warnings) progress("warning: " + w);
@@ -218,10 +241,13 @@ int run(const CliOptions& o)
         res.stats.secondsDistance = ds.secondsTotal;
         WriteMeshOptions wo;
         wo.normals = true;
+        wo.comments.push_back(world_frame_comment(vol));
         write_mesh(o.output, res.mesh, wo);
         progress("wrote " + o.output);
         if (!o.baseMesh.empty()) {
-            write_mesh(o.baseMesh, res.baseMesh);
+            WriteMeshOptions bo;
+            bo.comments = wo.comments;
+            write_mesh(o.baseMesh, res.baseMesh, bo);
             progress("wrote " + o.baseMesh + " (base mesh, " + std::to_string(res.baseMesh.triangleCount()) +
                      " triangles)");
         }
@@ -248,6 +274,8 @@ int run(const CliOptions& o)
         st.grid = vol.gridName;
         st.kind = vol.kind == VolumeKind::LevelSet ? "level set" : "fog";
         st.iso = vol.iso;
+        st.isoSource = vol.isoSource;
+        st.worldFrame = vol.worldFrame;
         st.levels = pyr.stats.levels;
         st.levelReason = pyr.stats.reason;
         st.voxelSize = pyr.stats.voxelSize;

@@ -1,11 +1,12 @@
-// vdb_isofit_convert: the companion tool that turns a NIfTI or INR scan into a .vdb that vdb_isofit reads.
+// vdb_isofit_convert: the companion tool that writes a scan as the .vdb vdb_isofit would read from it
+// (vdb_isofit also reads the scan directly; the .vdb is for other OpenVDB tools, Blender, Houdini).
 //
-//   vdb_isofit_convert INPUT.{nii,nii.gz,hdr,inr,inr.gz} OUTPUT.vdb [--name NAME] [--iso V]
-//                      [--allow-oblique] [--quiet]
+//   vdb_isofit_convert INPUT OUTPUT.vdb [--name NAME] [--iso V] [--series UID] [--quiet]
 //
-// The output holds one FloatGrid (default name "density", class fog volume) with the scan's values, its
-// voxel size (anisotropic voxels kept as they are; vdb_isofit fits them in index space) and its origin, and metadata
-// naming the source. With --iso the iso-value is stored as float metadata "iso_value".
+// INPUT is any file or DICOM folder scan_io.h reads. The output holds one FloatGrid (default name
+// "density", class fog volume) with the scan's values in RAS world coordinates (mm): its voxel size
+// (anisotropic voxels kept as they are), its origin, an oblique scan's rotation (AffineMap), and metadata
+// naming the source and the frame ("world_frame" = RAS). With --iso the iso-value is stored as float metadata "iso_value".
 // Exit status: 0 done, 2 usage error, 1 any other error (one line on stderr, no output file).
 #include "cli_args.h"
 
@@ -24,11 +25,12 @@
 namespace {
 
 const char* kUsage =
-    "usage: vdb_isofit_convert INPUT OUTPUT.vdb [--name NAME] [--iso V] [--allow-oblique] [--quiet]\n"
-    "  INPUT    a NIfTI-1/2 scan (.nii, .nii.gz, .hdr/.img) or an INRIMAGE-4 scan (.inr, .inr.gz)\n"
+    "usage: vdb_isofit_convert INPUT OUTPUT.vdb [--name NAME] [--iso V] [--series UID] [--quiet]\n"
+    "  INPUT    a scan: NIfTI (.nii, .nii.gz, .hdr/.img), NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd),\n"
+    "           MINC (.mnc), DICOM (a file, or a folder holding a series), INR (.inr, .inr.gz)\n"
     "  --name   name of the grid written (default: density)\n"
     "  --iso V  store V as the float metadata 'iso_value' of the grid (vdb_isofit's --iso still wins)\n"
-    "  --allow-oblique  read a rotated NIfTI/INR by dropping its rotation (default: refuse)\n"
+    "  --series UID  DICOM folder with several series: the one to convert (the error lists them)\n"
     "  --quiet  print nothing on success\n"
     "examples:\n"
     "  vdb_isofit_convert ch2bet.nii.gz brain.vdb --iso 16\n"
@@ -56,8 +58,8 @@ int main(int argc, char* argv[])
             } else if (a.is("--iso")) {
                 iso = a.number();
                 haveIso = true;
-            } else if (a.is("--allow-oblique")) {
-                readOptions.allowOblique = true;
+            } else if (a.is("--series")) {
+                readOptions.series = a.value();
             } else if (a.is("--quiet", "-q")) {
                 quiet = true;
             } else {

@@ -503,6 +503,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     st.grid = volume.gridName;
     st.kind = volume.kind == VolumeKind::LevelSet ? "level set" : "fog";
     st.iso = volume.iso;
+    st.isoSource = volume.isoSource;
+    st.worldFrame = volume.worldFrame;
     st.secondsRead = volume.secondsRead;
     st.secondsPrepare = volume.secondsPrepare;
     st.warnings = volume.warnings;

@@ -109,6 +109,8 @@ struct FitStats
     std::string grid;
     std::string kind;                  ///< "fog" or "level set"
     double iso = 0.0;                  ///< input units
+    std::string isoSource;             ///< Volume::isoSource: option, metadata, otsu, midpoint, level set zero
+    std::string worldFrame;            ///< Volume::worldFrame ("RAS" for scans; empty: the grid's own world)
     int levels = 0;                    ///< L + 1
     std::string levelReason;           ///< why that many (pyramid.h)
     std::vector<double> voxelSize;     ///< per level, world units

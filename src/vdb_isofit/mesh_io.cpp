@@ -50,6 +50,14 @@ void appendf(std::string& buf, const char* fmt, ...)
     if (n > 0) buf.append(tmp, std::min<size_t>(static_cast<size_t>(n), sizeof tmp - 1));
 }
 
+/// Comment text on one line: a newline would end the comment and corrupt the header.
+std::string one_line(std::string s)
+{
+    for (char& c : s)
+        if (c == '\n' || c == '\r') c = ' ';
+    return s;
+}
+
 std::string encode_ply(const Mesh& mesh, const WriteMeshOptions& o)
 {
     const bool withLevel = o.level && mesh.vertexLevel.size() == mesh.points.size() && !mesh.points.empty();
@@ -60,6 +68,7 @@ std::string encode_ply(const Mesh& mesh, const WriteMeshOptions& o)
     buf += "ply\n";
     buf += o.ascii ? "format ascii 1.0\n" : "format binary_little_endian 1.0\n";
     buf += "comment vdb_isofit\n";
+    for (const std::string& c : o.comments) buf += "comment " + one_line(c) + "\n";
     appendf(buf, "element vertex %zu\n", mesh.points.size());
     buf += "property float x\nproperty float y\nproperty float z\n";
     if (o.normals) buf += "property float nx\nproperty float ny\nproperty float nz\n";
@@ -94,11 +103,12 @@ std::string encode_ply(const Mesh& mesh, const WriteMeshOptions& o)
     return buf;
 }
 
-std::string encode_obj(const Mesh& mesh)
+std::string encode_obj(const Mesh& mesh, const WriteMeshOptions& o)
 {
     std::string buf;
     buf.reserve(mesh.points.size() * 44 + mesh.triangles.size() * 24 + 64);
     appendf(buf, "# vdb_isofit: %zu vertices, %zu triangles\n", mesh.points.size(), mesh.triangles.size());
+    for (const std::string& c : o.comments) buf += "# " + one_line(c) + "\n";
     for (const Vec3& p : mesh.points) appendf(buf, "v %.12g %.12g %.12g\n", p.x(), p.y(), p.z());
     for (const Tri& t : mesh.triangles) appendf(buf, "f %d %d %d\n", t[0] + 1, t[1] + 1, t[2] + 1);
     return buf;
@@ -506,7 +516,7 @@ void write_mesh(const std::string& path, const Mesh& mesh, const WriteMeshOption
     std::string data;
     switch (format) {
     case MeshFormat::Ply: data = encode_ply(mesh, options); break;
-    case MeshFormat::Obj: data = encode_obj(mesh); break;
+    case MeshFormat::Obj: data = encode_obj(mesh, options); break;
     case MeshFormat::Off: data = encode_off(mesh); break;
     }
     write_atomically(path, data);

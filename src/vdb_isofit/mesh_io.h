@@ -25,6 +25,8 @@ struct WriteMeshOptions
     bool ascii = false;        ///< PLY only: ASCII instead of binary little-endian
     bool normals = false;      ///< PLY only: per-vertex float nx ny nz (area-weighted unit vertex normals)
     bool level = true;         ///< PLY only: per-vertex int "level" property when mesh.vertexLevel is set
+    std::vector<std::string> comments; ///< PLY "comment" / OBJ "#" lines (e.g. the world frame); one line
+                                       ///< each, newlines replaced by spaces; OFF files get none
 };
 
 /// Write `mesh` to `path` in the format of its extension. PLY: float x y z [nx ny nz] [int level], faces

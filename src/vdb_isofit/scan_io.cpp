@@ -1,19 +1,20 @@
+/// @file scan_io.cpp
+/// The scan entry point (dispatch), the NIfTI reader (libnifti) and the INR parser; the formats ITK reads
+/// are in scan_itk.cpp.
 #include "vdb_isofit/scan_io.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/scan_grid.h"
 
 #include <nifti2_io.h>
-#include <openvdb/tools/Dense.h>
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/parallel_reduce.h>
 #include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
-#include <limits>
+#include <memory>
 #include <mutex>
 #include <sstream>
 
@@ -21,195 +22,10 @@ namespace vdb_isofit {
 
 namespace {
 
-bool ends_with(const std::string& s, const std::string& suffix)
-{
-    if (s.size() < suffix.size()) return false;
-    return std::equal(suffix.rbegin(), suffix.rend(), s.rbegin(),
-                      [](char a, char b) { return std::tolower(a) == std::tolower(b); });
-}
-
 void require_readable(const std::string& path)
 {
     std::ifstream in(path, std::ios::binary);
     if (!in) throw InputError("cannot open '" + path + "': no such file or no permission; check the path");
-}
-
-/// The raw voxels of a scan as the file holds them, plus the index-to-world matrix.
-struct RawScan
-{
-    const unsigned char* data = nullptr;
-    std::string type;          // uint8 ... float64
-    int bytes = 0;             // bytes per element
-    bool swap = false;         // element bytes need swapping to native order
-    std::array<int64_t, 3> dims{{0, 0, 0}};
-    double A[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}; // world = A * ijk + t, world units (mm)
-    double t[3] = {0, 0, 0};
-    double slope = 1.0, inter = 0.0;
-};
-
-template<typename T>
-double load_as(const unsigned char* p, bool swap)
-{
-    unsigned char b[sizeof(T)];
-    std::memcpy(b, p, sizeof(T));
-    if (swap) std::reverse(b, b + sizeof(T));
-    T v;
-    std::memcpy(&v, b, sizeof(T));
-    return static_cast<double>(v);
-}
-
-using Loader = double (*)(const unsigned char*, bool);
-
-Loader loader_for(const std::string& type)
-{
-    if (type == "uint8") return &load_as<uint8_t>;
-    if (type == "int8") return &load_as<int8_t>;
-    if (type == "uint16") return &load_as<uint16_t>;
-    if (type == "int16") return &load_as<int16_t>;
-    if (type == "uint32") return &load_as<uint32_t>;
-    if (type == "int32") return &load_as<int32_t>;
-    if (type == "uint64") return &load_as<uint64_t>;
-    if (type == "int64") return &load_as<int64_t>;
-    if (type == "float32") return &load_as<float>;
-    if (type == "float64") return &load_as<double>;
-    return nullptr;
-}
-
-/// Turn the raw scan into the sparse grid. The matrix A must be a signed permutation of a diagonal
-/// (checked here); flips and permutations are undone by reordering the voxels so that the grid's
-/// transform is a plain scale + translation with positive voxel sizes and world positions are exact.
-ScanVolume build_volume(const RawScan& raw, ScanInfo info, const std::string& path,
-                        const ScanReadOptions& options)
-{
-    const auto& n = raw.dims;
-    if (n[0] <= 0 || n[1] <= 0 || n[2] <= 0)
-        throw InputError("'" + path + "' has an empty volume (" + std::to_string(n[0]) + "x" +
-                         std::to_string(n[1]) + "x" + std::to_string(n[2]) + "); nothing to mesh");
-    if (n[0] > (1 << 20) || n[1] > (1 << 20) || n[2] > (1 << 20))
-        throw InputError("'" + path + "' has implausible dimensions; the header is corrupt");
-
-    // Which file axis feeds each world axis, and in which direction.
-    std::array<int, 3> axis{{0, 1, 2}};
-    std::array<bool, 3> flip{{false, false, false}};
-    openvdb::Vec3d spacing, origin;
-    double maxScale = 0.0;
-    for (int w = 0; w < 3; ++w)
-        for (int a = 0; a < 3; ++a) maxScale = std::max(maxScale, std::abs(raw.A[w][a]));
-    bool axisAligned = maxScale > 0.0;
-    for (int w = 0; w < 3 && axisAligned; ++w) {
-        int best = 0;
-        for (int a = 1; a < 3; ++a)
-            if (std::abs(raw.A[w][a]) > std::abs(raw.A[w][best])) best = a;
-        axis[w] = best;
-        for (int a = 0; a < 3; ++a)
-            if (a != best && std::abs(raw.A[w][a]) > 1e-5 * maxScale) axisAligned = false;
-    }
-    if (axisAligned && (axis[0] == axis[1] || axis[0] == axis[2] || axis[1] == axis[2])) axisAligned = false;
-    if (axisAligned) {
-        for (int w = 0; w < 3; ++w) {
-            const double s = raw.A[w][axis[w]];
-            if (!(std::abs(s) > 0.0) || !std::isfinite(s)) axisAligned = false;
-            flip[w] = s < 0.0;
-            spacing[w] = std::abs(s);
-            origin[w] = raw.t[w] + (flip[w] ? s * double(n[axis[w]] - 1) : 0.0);
-        }
-    }
-    if (!axisAligned) {
-        if (!options.allowOblique)
-            throw InputError("'" + path + "' has an oblique (rotated) voxel-to-world matrix, which is not "
-                             "supported; reslice it to the scanner axes first, or allow dropping the "
-                             "rotation (--allow-oblique)");
-        // Keep the voxel grid as stored: column lengths are the voxel sizes, the offset is the origin.
-        for (int w = 0; w < 3; ++w) {
-            axis[w] = w;
-            flip[w] = false;
-            spacing[w] = std::sqrt(raw.A[0][w] * raw.A[0][w] + raw.A[1][w] * raw.A[1][w] +
-                                   raw.A[2][w] * raw.A[2][w]);
-            if (!(spacing[w] > 0.0) || !std::isfinite(spacing[w]))
-                throw InputError("'" + path + "' has a zero or invalid voxel size; the header is corrupt");
-            origin[w] = raw.t[w];
-        }
-        info.notes.push_back("oblique matrix: rotation dropped, world positions differ from the file's");
-    }
-
-    const Loader load = loader_for(raw.type);
-    if (!load) throw InputError("'" + path + "' has an unsupported data type " + raw.type);
-
-    // Grid dims and the file offset of each grid step (x fastest in the buffer, like both formats).
-    const std::array<int64_t, 3> fileStride{{1, n[0], n[0] * n[1]}};
-    std::array<int64_t, 3> gdim, gbase, gstep;
-    for (int w = 0; w < 3; ++w) {
-        const int a = axis[w];
-        gdim[w] = n[a];
-        gstep[w] = flip[w] ? -fileStride[a] : fileStride[a];
-        gbase[w] = flip[w] ? (n[a] - 1) * fileStride[a] : 0;
-    }
-    const size_t count = size_t(gdim[0]) * size_t(gdim[1]) * size_t(gdim[2]);
-    std::vector<float> values(count);
-    const double slope = raw.slope, inter = raw.inter;
-    struct MinMax
-    {
-        double lo = std::numeric_limits<double>::infinity();
-        double hi = -std::numeric_limits<double>::infinity();
-        bool finite = true;
-    };
-    // One z-slab per task; min/max are order-independent, so the result is the same for any split.
-    const MinMax mm = tbb::parallel_reduce(
-        tbb::blocked_range<int64_t>(0, gdim[2]), MinMax{},
-        [&](const tbb::blocked_range<int64_t>& r, MinMax m) {
-            for (int64_t z = r.begin(); z != r.end(); ++z)
-                for (int64_t y = 0; y < gdim[1]; ++y) {
-                    int64_t src = gbase[0] + gbase[1] + gbase[2] + y * gstep[1] + z * gstep[2];
-                    float* dst = values.data() + size_t((z * gdim[1] + y) * gdim[0]);
-                    for (int64_t x = 0; x < gdim[0]; ++x, src += gstep[0]) {
-                        const double v = load(raw.data + size_t(src) * raw.bytes, raw.swap) * slope + inter;
-                        const float f = static_cast<float>(v);
-                        if (!std::isfinite(f)) {
-                            m.finite = false;
-                            dst[x] = 0.0f;
-                            continue;
-                        }
-                        dst[x] = f;
-                        m.lo = std::min(m.lo, double(f));
-                        m.hi = std::max(m.hi, double(f));
-                    }
-                }
-            return m;
-        },
-        [](MinMax a, const MinMax& b) {
-            a.lo = std::min(a.lo, b.lo);
-            a.hi = std::max(a.hi, b.hi);
-            a.finite = a.finite && b.finite;
-            return a;
-        });
-    if (!mm.finite) throw InputError("'" + path + "' holds NaN or infinite voxel values; clean the scan first");
-
-    const float background = static_cast<float>(mm.lo);
-    auto grid = openvdb::FloatGrid::create(background);
-    const openvdb::CoordBBox bbox(openvdb::Coord(0),
-                                  openvdb::Coord(int(gdim[0] - 1), int(gdim[1] - 1), int(gdim[2] - 1)));
-    openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(bbox, values.data());
-    // Tolerance 0: exactly the minimum value is background, every other voxel stays active.
-    openvdb::tools::copyFromDense(dense, grid->tree(), background, /*serial=*/false);
-    grid->tree().prune();
-
-    auto map = std::make_shared<openvdb::math::ScaleTranslateMap>(spacing, origin);
-    grid->setTransform(std::make_shared<openvdb::math::Transform>(map));
-    grid->setName(options.gridName);
-    grid->setGridClass(openvdb::GRID_FOG_VOLUME);
-
-    info.dims = raw.dims;
-    info.dataType = raw.type;
-    info.voxelSize = spacing;
-    info.origin = origin;
-    info.axisOfFile = axis;
-    info.flipped = flip;
-    info.scaleSlope = slope;
-    info.scaleIntercept = inter;
-    info.minValue = mm.lo;
-    info.maxValue = mm.hi;
-    info.activeVoxels = size_t(grid->activeVoxelCount());
-    return ScanVolume{grid, info};
 }
 
 std::string nifti_type_name(int datatype)
@@ -234,15 +50,6 @@ std::string nifti_type_name(int datatype)
 std::mutex gNiftiMutex;
 
 } // namespace
-
-std::string scan_format_of(const std::string& path)
-{
-    for (const char* s : {".nii", ".nii.gz", ".hdr", ".hdr.gz", ".img", ".img.gz"})
-        if (ends_with(path, s)) return "nifti";
-    for (const char* s : {".inr", ".inr.gz"})
-        if (ends_with(path, s)) return "inr";
-    return "";
-}
 
 ScanVolume read_nifti(const std::string& path, const ScanReadOptions& options)
 {
@@ -306,7 +113,7 @@ ScanVolume read_nifti(const std::string& path, const ScanReadOptions& options)
     if (!m)
         for (int r = 0; r < 3; ++r)
             if (!(raw.A[r][r] > 0.0)) raw.A[r][r] = unit; // pixdim 0 in old files means "unknown": 1
-    return build_volume(raw, info, path, options);
+    return build_scan_grid(raw, info, path, options);
 }
 
 ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
@@ -411,12 +218,11 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
     const uint16_t probe = 1;
     const bool hostLittle = *reinterpret_cast<const unsigned char*>(&probe) == 1;
     raw.swap = raw.bytes > 1 && (info.bigEndian == hostLittle);
-    if (rx[0] != 0.0 || rx[1] != 0.0 || rx[2] != 0.0) {
-        if (!options.allowOblique)
-            throw InputError("'" + path + "' has an INR rotation (RX/RY/RZ), which is not supported; resample "
-                             "it to the axes first, or allow dropping the rotation (--allow-oblique)");
-        info.notes.push_back("INR rotation RX/RY/RZ dropped");
-    }
+    // INRIMAGE-4 documents no convention for RX/RY/RZ (CGAL's ImageIO reads and ignores them), so a
+    // rotation cannot be applied faithfully: refuse rather than place the mesh wrongly.
+    if (rx[0] != 0.0 || rx[1] != 0.0 || rx[2] != 0.0)
+        throw InputError("'" + path + "' has an INR rotation (RX/RY/RZ), whose convention INR does not define; "
+                         "resample it to the axes first or convert it to NIfTI/NRRD with its orientation");
     raw.dims = {{dim[0], dim[1], dim[2]}};
     const size_t need = size_t(dim[0]) * size_t(dim[1]) * size_t(dim[2]) * size_t(raw.bytes);
     if (dim[0] > 0 && dim[1] > 0 && dim[2] > 0 && bytes.size() - dataOffset < need)
@@ -428,36 +234,66 @@ ScanVolume read_inr(const std::string& path, const ScanReadOptions& options)
         raw.A[a][a] = vx[a];
         raw.t[a] = tx[a];
     }
-    return build_volume(raw, info, path, options);
+    return build_scan_grid(raw, info, path, options);
+}
+
+namespace {
+
+/// OpenVDB files start with the magic number 0x56444220 ("VDB " little endian).
+bool has_vdb_magic(const std::string& path)
+{
+    std::ifstream in(path, std::ios::binary);
+    unsigned char m[4] = {0, 0, 0, 0};
+    in.read(reinterpret_cast<char*>(m), 4);
+    return in.gcount() == 4 && m[0] == 0x20 && m[1] == 0x42 && m[2] == 0x44 && m[3] == 0x56;
+}
+
+bool has_inr_magic(const std::string& path)
+{
+    unsigned char head[13] = {0};
+    gzFile gz = gzopen(path.c_str(), "rb");
+    const int got = gz ? gzread(gz, head, sizeof head) : 0;
+    if (gz) gzclose(gz);
+    return got == 13 && std::memcmp(head, "#INRIMAGE-4#{", 13) == 0;
+}
+
+bool ends_with_any(const std::string& path, std::initializer_list<const char*> suffixes)
+{
+    std::string low = path;
+    for (auto& c : low) c = char(std::tolower(static_cast<unsigned char>(c)));
+    for (const char* s : suffixes) {
+        const size_t n = std::strlen(s);
+        if (low.size() >= n && low.compare(low.size() - n, n, s) == 0) return true;
+    }
+    return false;
+}
+
+} // namespace
+
+bool is_scan_path(const std::string& path)
+{
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (fs::is_directory(path, ec)) return true;
+    if (ends_with_any(path, {".vdb"})) return false;
+    if (ends_with_any(path, {".nii", ".nii.gz", ".hdr", ".img", ".img.gz", ".hdr.gz", ".nrrd", ".nhdr", ".mha",
+                             ".mhd", ".mnc", ".dcm", ".inr", ".inr.gz"}))
+        return true;
+    // Unknown name: a scan unless it is (or could be) a .vdb; read_volume() reports unreadable files.
+    return fs::is_regular_file(path, ec) && !has_vdb_magic(path);
 }
 
 ScanVolume read_scan(const std::string& path, const ScanReadOptions& options)
 {
-    std::string format = scan_format_of(path);
-    if (format.empty()) {
-        require_readable(path);
-        // Sniff: INR starts with its magic text; NIfTI-1 with sizeof_hdr 348, NIfTI-2 with 540 (either
-        // byte order). A gzip stream is opened by zlib to look inside.
-        unsigned char head[16] = {0};
-        gzFile gz = gzopen(path.c_str(), "rb");
-        int got = gz ? gzread(gz, head, sizeof head) : 0;
-        if (gz) gzclose(gz);
-        if (got >= 13 && std::memcmp(head, "#INRIMAGE-4#{", 13) == 0) format = "inr";
-        else if (got >= 4) {
-            int32_t le, be;
-            std::memcpy(&le, head, 4);
-            unsigned char r[4] = {head[3], head[2], head[1], head[0]};
-            std::memcpy(&be, r, 4);
-            if (le == 348 || le == 540 || be == 348 || be == 540)
-                // libnifti finds its files by extension (.nii / .hdr+.img), so it cannot open this name.
-                throw InputError("'" + path + "' looks like NIfTI but has no .nii/.nii.gz/.hdr extension, "
-                                 "which the NIfTI library needs; rename it to .nii (or .nii.gz if gzipped)");
-        }
-    }
-    if (format == "nifti") return read_nifti(path, options);
-    if (format == "inr") return read_inr(path, options);
-    throw InputError("'" + path + "' is neither NIfTI nor INR; give a .nii, .nii.gz or .inr scan (or a .vdb "
-                     "to vdb_isofit directly)");
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (path.empty()) throw InputError("no input given: pass a scan file or a DICOM folder");
+    if (!fs::exists(path, ec)) throw InputError("cannot open '" + path + "': no such file or folder; check the path");
+    if (fs::is_directory(path, ec)) return read_dicom_series(path, options);
+    require_readable(path);
+    if (has_inr_magic(path)) return read_inr(path, options);
+    if (ends_with_any(path, {".nii", ".nii.gz", ".hdr", ".hdr.gz", ".img", ".img.gz"})) return read_nifti(path, options);
+    return read_itk_file(path, options);
 }
 
 } // namespace vdb_isofit

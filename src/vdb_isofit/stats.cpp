@@ -89,6 +89,8 @@ std::string stats_json(const FitStats& st)
     j.str("grid", st.grid);
     j.str("kind", st.kind);
     j.n("iso", st.iso);
+    j.str("iso_source", st.isoSource);
+    j.str("world_frame", st.worldFrame);
     j.close();
     j.i("levels", st.levels);
     j.str("level_reason", st.levelReason);

@@ -4,6 +4,8 @@
 #include "vdb_isofit/volume.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/iso_value.h"
+#include "vdb_isofit/scan_io.h"
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Count.h>
@@ -123,6 +125,17 @@ std::vector<std::string> list_grids(const std::string& path)
 Volume read_volume(const std::string& path, const VolumeOptions& options)
 {
     const tbb::tick_count t0 = tbb::tick_count::now();
+    if (is_scan_path(path)) {
+        ScanReadOptions so;
+        so.series = options.series;
+        ScanVolume scan = read_scan(path, so);
+        const double secondsRead = (tbb::tick_count::now() - t0).seconds();
+        Volume v = prepare(scan.grid, scan.grid, options);
+        for (const auto& note : scan.info.notes) v.warnings.push_back(note);
+        v.path = path;
+        v.secondsRead = secondsRead;
+        return v;
+    }
     openvdb::io::File file(path);
     open_file(file, path);
 
@@ -235,17 +248,34 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     if (metaIso && !std::isfinite(*metaIso)) metaIso.reset();
     if (options.iso) {
         v.iso = *options.iso;
+        v.isoSource = "option";
+    } else if (options.isoAuto && kind == VolumeKind::LevelSet) {
+        v.iso = 0.0;
+        v.isoSource = "level set zero";
+        v.warnings.push_back("--iso auto on a level set: its surface is the zero crossing, iso 0");
+    } else if (options.isoAuto) {
+        const IsoSuggestion sug = suggest_iso(*phi);
+        v.iso = sug.otsu;
+        v.isoSource = "otsu";
+        v.warnings.push_back("--iso auto: Otsu threshold " + fmt(v.iso) + " of the value range [" + fmt(sug.lo) +
+                             ", " + fmt(sug.hi) + "] (" + std::to_string(sug.samples) + " voxels)");
     } else if (metaIso) {
         v.iso = *metaIso;
+        v.isoSource = "metadata";
         v.warnings.push_back("no iso-value given: using the grid's iso_value metadata, " + fmt(v.iso));
     } else if (kind == VolumeKind::LevelSet) {
         v.iso = 0.0;
+        v.isoSource = "level set zero";
     } else {
         v.iso = 0.5 * (lo + hi);
         v.isoDefaulted = true;
+        v.isoSource = "midpoint";
+        const IsoSuggestion sug = suggest_iso(*phi);
         v.warnings.push_back("no iso-value given: using " + fmt(v.iso) + ", the midpoint of the value range [" +
-                             fmt(lo) + ", " + fmt(hi) + "]; pass --iso V for the material's threshold");
+                             fmt(lo) + ", " + fmt(hi) + "]; suggested: " + fmt(sug.otsu) +
+                             " (Otsu threshold, --iso auto); pass --iso V for the material's threshold");
     }
+    if (auto wf = input->getMetadata<openvdb::StringMetadata>("world_frame")) v.worldFrame = wf->value();
 
     // Is there a surface? The background must be outside and some value inside.
     const char* materialSide = kind == VolumeKind::LevelSet ? "below" : "above";
@@ -267,7 +297,14 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     const openvdb::Vec3d vs = xform.voxelSize();
     v.inputVoxelSize = vs;
     const double hmin = std::min({vs[0], vs[1], vs[2]}), hmax = std::max({vs[0], vs[1], vs[2]});
-    const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale();
+    // Axis-aligned: the map's linear part is diagonal (an oblique scan's AffineMap is not, even when its
+    // voxels are cubic); such transforms are fitted in index space like anisotropic voxels.
+    const openvdb::Mat3d lin = xform.baseMap()->getAffineMap()->getMat4().getMat3();
+    bool axisAligned = true;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c)
+            if (r != c && std::abs(lin(r, c)) > 1e-9 * hmax) axisAligned = false;
+    const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale() && axisAligned;
     if (!cubic && options.anisotropy == Anisotropy::Refuse)
         throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
                          fmt(vs[2]) + "); allow them (index space or resampling) or resample the grid to cubic voxels");
@@ -277,7 +314,8 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         work->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
         v.inputTransform = xform.copy();  // before setTransform: xform may be phi's own (read_volume owns it)
         phi->setTransform(work);
-        v.warnings.push_back("anisotropic voxels " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+        v.warnings.push_back(std::string(axisAligned ? "anisotropic" : "oblique (rotated or sheared)") + " voxels " +
+                             fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
                              ": fitted on the input's samples in a cubic index space (voxel " + fmt(hmin) +
                              "), vertices mapped to the input's transform; distances in the statistics are "
                              "in that space");

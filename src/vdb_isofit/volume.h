@@ -1,7 +1,8 @@
 #pragma once
 /// @file volume.h
-/// Volume input: read one scalar grid from a .vdb file (or take an in-memory grid), decide once which side
-/// is the material, and produce the normalized field phi^0 that every later stage uses.
+/// Volume input: read one scalar grid from a .vdb file, or a medical scan (any file or DICOM folder
+/// scan_io.h reads: read_volume() dispatches, so the CLI stays thin), or take an in-memory grid; decide
+/// once which side is the material, and produce the normalized field phi^0 that every later stage uses.
 ///
 /// Convention (see field.h): phi = s * (f - iso) with s = +1 for level sets and s = -1 for fog/density
 /// volumes, so phi < 0 inside the material. This is the only place in vdb_isofit that knows which input
@@ -11,11 +12,13 @@
 ///   converted CT or MRI scans): the material has values ABOVE the iso-value. Without an iso-value the
 ///   default is the grid's float/double "iso_value" metadata if it has one (vdb_isofit_synth and
 ///   --write-pyramid write it), else the midpoint of the grid's value range (active values and
-///   background); either way with a line in Volume::warnings.
+///   background); either way with a line in Volume::warnings, which for the midpoint also gives the
+///   range and the Otsu threshold (iso_value.h) as the suggested value. VolumeOptions::isoAuto uses
+///   that Otsu threshold (--iso auto).
 /// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0 (or the "iso_value" metadata).
 /// - DoubleGrid input is converted to float (phi is a FloatGrid).
-/// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm), and any other linear transform that is not a
-///   uniform scale (shear): by default (Anisotropy::IndexSpace) phi keeps the input's own samples and gets a
+/// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm), and any other linear transform that is not an
+///   axis-aligned uniform scale (an oblique scan's rotation, a gantry tilt's shear): by default (Anisotropy::IndexSpace) phi keeps the input's own samples and gets a
 ///   cubic working transform, voxel h = the smallest spacing, axis-aligned, index (0,0,0) at the input's
 ///   world position of index (0,0,0). Every stage works there, where voxels are cubic (the pyramid's
 ///   2x2x2 blocks, FastSweeping and the fit assume it), and Volume::to_input_world() maps results back
@@ -64,6 +67,8 @@ struct VolumeOptions
 {
     std::string gridName;             ///< grid to read; empty = the first float or double grid in the file
     std::optional<double> iso;        ///< iso-value, input units; empty = "iso_value" metadata, else 0 (level set) / midpoint (fog)
+    bool isoAuto = false;             ///< true (and no iso): the Otsu threshold of the histogram (fog; level sets: 0)
+    std::string series;               ///< DICOM folder input with several series: the series UID to read
     VolumeKind kind = VolumeKind::Auto; ///< override the convention the grid class implies
     Anisotropy anisotropy = Anisotropy::IndexSpace; ///< what to do with non-cubic voxels (see above)
     double anisotropyTolerance = 1e-6; ///< relative spread of the voxel spacings still taken as cubic (>= 0)
@@ -80,6 +85,8 @@ struct Volume
     VolumeKind kind = VolumeKind::Fog; ///< the convention decided at input (never Auto)
     double iso = 0.0;                 ///< iso-value, input units
     bool isoDefaulted = false;        ///< true when iso was not given and the default was used
+    std::string isoSource;            ///< "option", "metadata", "otsu", "midpoint" or "level set zero"
+    std::string worldFrame;           ///< the input's "world_frame" metadata ("RAS" for scans), else empty
     double sign = -1.0;               ///< s: +1 level set, -1 fog
     double voxelSize = 1.0;           ///< h, world units (cubic: of phi's working transform, or after resampling)
     openvdb::Vec3d inputVoxelSize{1.0}; ///< the input's voxel spacing, world units
@@ -142,9 +149,11 @@ IsoPolygons marching_cubes_in_place(openvdb::FloatGrid& phi, double isoPhi = 0.0
 /// Throws InputError when the file is missing, unreadable or not a .vdb.
 std::vector<std::string> list_grids(const std::string& path);
 
-/// Read and normalize one grid of a .vdb file. Cost: reading the grid plus O(active voxels).
-/// Throws InputError (missing, unreadable, not a .vdb, truncated, no such grid, non-scalar, empty,
-/// frustum transform), NoSurfaceError (the iso-value is crossed by no voxel), OptionError (bad options).
+/// Read and normalize one grid of a .vdb file, or the volume of a scan (is_scan_path(): read_scan(), grid
+/// name "density", options.gridName ignored, options.series for DICOM folders). Cost: reading the grid plus
+/// O(active voxels). Throws InputError (missing, unreadable, not a .vdb or scan, truncated, no such grid,
+/// non-scalar, empty, frustum transform, and read_scan()'s errors), NoSurfaceError (the iso-value is
+/// crossed by no voxel), OptionError (bad options).
 Volume read_volume(const std::string& path, const VolumeOptions& options = {});
 
 /// Normalize an in-memory FloatGrid or DoubleGrid (for tests and tools). Same checks as read_volume();

@@ -1,0 +1,387 @@
+/// @file scan_itk.cpp
+/// The formats ITK reads (NRRD, MetaImage, MINC, DICOM files and DICOM series through GDCM), turned into the project's RawScan in RAS (see scan_io.h for the frame, scan_grid.h for the grid).
+
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/scan_grid.h"
+#include "vdb_isofit/scan_io.h"
+
+#include <itkGDCMImageIO.h>
+#include <itkGDCMSeriesFileNames.h>
+#include <itkImage.h>
+#include <itkImageFileReader.h>
+#include <itkImageSeriesReader.h>
+#include <itkMINCImageIO.h>
+#include <itkMetaDataObject.h>
+#include <itkMetaImageIO.h>
+#include <itkNrrdImageIO.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <sstream>
+
+namespace vdb_isofit {
+
+namespace {
+
+using ImageF3 = itk::Image<float, 3>;
+
+/// ITK's exceptions carry file and line of ITK's sources; the user needs only the description.
+std::string itk_reason(const itk::ExceptionObject& e)
+{
+    std::string d = e.GetDescription();
+    while (!d.empty() && (d.back() == '\n' || d.back() == ' ')) d.pop_back();
+    std::replace(d.begin(), d.end(), '\n', ' ');
+    return d;
+}
+
+std::string type_name(itk::IOComponentEnum t)
+{
+    using C = itk::IOComponentEnum;
+    switch (t) {
+    case C::UCHAR: return "uint8";
+    case C::CHAR: return "int8";
+    case C::USHORT: return "uint16";
+    case C::SHORT: return "int16";
+    case C::UINT: return "uint32";
+    case C::INT: return "int32";
+    case C::ULONG: case C::ULONGLONG: return "uint64";
+    case C::LONG: case C::LONGLONG: return "int64";
+    case C::FLOAT: return "float32";
+    case C::DOUBLE: return "float64";
+    default: return "";
+    }
+}
+
+/// The checks every ITK input shares, on the header only (before any voxel is read).
+void check_header(const itk::ImageIOBase& io, const std::string& path)
+{
+    if (io.GetNumberOfComponents() != 1 || io.GetPixelType() != itk::IOPixelEnum::SCALAR)
+        throw InputError("'" + path + "' is a " + itk::ImageIOBase::GetPixelTypeAsString(io.GetPixelType()) +
+                         " image (" + std::to_string(io.GetNumberOfComponents()) +
+                         " components per voxel), not a scalar volume; convert it to one scalar channel first");
+    if (type_name(io.GetComponentType()).empty())
+        throw InputError("'" + path + "' has voxels of type " +
+                         itk::ImageIOBase::GetComponentTypeAsString(io.GetComponentType()) +
+                         ", which is not a scalar number type; convert it to an integer or float type first");
+    const unsigned nd = io.GetNumberOfDimensions();
+    if (nd < 3 || io.GetDimensions(2) < 2) {
+        std::string size;
+        for (unsigned d = 0; d < std::min(nd, 3u); ++d) size += (d ? "x" : "") + std::to_string(io.GetDimensions(d));
+        throw InputError("'" + path + "' holds 2D data (" + size + "), not a volume; give a 3D scan (for DICOM: "
+                         "the folder holding all slices of the series)");
+    }
+}
+
+/// The image ITK delivered (LPS: world = origin + direction * diag(spacing) * ijk) as a RawScan in RAS.
+RawScan raw_from_image(const ImageF3& image)
+{
+    RawScan raw;
+    raw.data = reinterpret_cast<const unsigned char*>(image.GetBufferPointer());
+    raw.type = "float32";
+    raw.bytes = 4;
+    const auto size = image.GetLargestPossibleRegion().GetSize();
+    const auto& spacing = image.GetSpacing();
+    const auto& origin = image.GetOrigin();
+    const auto& dir = image.GetDirection();
+    // LPS -> RAS: negate the world's x and y rows.
+    const double f[3] = {-1.0, -1.0, 1.0};
+    for (int r = 0; r < 3; ++r) {
+        raw.dims[r] = int64_t(size[r]);
+        for (int c = 0; c < 3; ++c) raw.A[r][c] = f[r] * dir[r][c] * spacing[c];
+        raw.t[r] = f[r] * origin[r];
+    }
+    return raw;
+}
+
+std::string meta_string(const itk::MetaDataDictionary& d, const std::string& key)
+{
+    std::string v;
+    itk::ExposeMetaData<std::string>(d, key, v);
+    while (!v.empty() && (v.back() == ' ' || v.back() == '\0')) v.pop_back();
+    return v;
+}
+
+bool parse3(const std::string& s, double out[3])
+{
+    std::string t = s;
+    std::replace(t.begin(), t.end(), '\\', ' ');
+    std::istringstream in(t);
+    return bool(in >> out[0] >> out[1] >> out[2]);
+}
+
+bool parse6(const std::string& s, double out[6])
+{
+    std::string t = s;
+    std::replace(t.begin(), t.end(), '\\', ' ');
+    std::istringstream in(t);
+    for (int i = 0; i < 6; ++i)
+        if (!(in >> out[i])) return false;
+    return true;
+}
+
+std::string fmt(double v)
+{
+    std::ostringstream os;
+    os.precision(6);
+    os << v;
+    return os.str();
+}
+
+itk::GDCMSeriesFileNames::Pointer series_names(const std::string& dir)
+{
+    auto names = itk::GDCMSeriesFileNames::New();
+    // Series details: slices of one UID that differ in size or orientation are listed apart instead of
+    // being stacked into one wrong volume.
+    names->SetUseSeriesDetails(true);
+    names->SetRecursive(false);
+    names->SetGlobalWarningDisplay(false);
+    names->SetDirectory(dir);
+    return names;
+}
+
+std::string describe(const DicomSeries& s)
+{
+    std::string out = s.uid + " (";
+    if (!s.description.empty()) out += "\"" + s.description + "\", ";
+    if (!s.modality.empty()) out += s.modality + ", ";
+    return out + std::to_string(s.files) + " file" + (s.files == 1 ? "" : "s") + ")";
+}
+
+/// ITK's object factories and GDCM keep global state; readers here create their IO objects directly
+/// (no factory lookup), and one DICOM directory scan runs at a time.
+std::mutex gDicomMutex;
+
+std::vector<DicomSeries> list_series_locked(const std::string& dir, itk::GDCMSeriesFileNames& names)
+{
+    std::vector<DicomSeries> out;
+    for (const std::string& uid : names.GetSeriesUIDs()) {
+        DicomSeries s;
+        s.uid = uid;
+        const auto& files = names.GetFileNames(uid);
+        s.files = files.size();
+        if (!files.empty()) {
+            auto io = itk::GDCMImageIO::New();
+            io->SetFileName(files.front());
+            try {
+                io->ReadImageInformation();
+                s.description = meta_string(io->GetMetaDataDictionary(), "0008|103e");
+                s.modality = meta_string(io->GetMetaDataDictionary(), "0008|0060");
+            } catch (const itk::ExceptionObject&) {
+                // the listing still names the series; reading it reports the problem
+            }
+        }
+        out.push_back(s);
+    }
+    (void)dir;
+    std::sort(out.begin(), out.end(), [](const DicomSeries& a, const DicomSeries& b) { return a.uid < b.uid; });
+    return out;
+}
+
+void require_dir(const std::string& dir)
+{
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (!fs::is_directory(dir, ec))
+        throw InputError("'" + dir + "' is not a readable folder; pass the folder holding the DICOM slices");
+    fs::directory_iterator it(dir, ec);
+    if (ec) throw InputError("cannot list '" + dir + "' (" + ec.message() + "); check its permissions");
+}
+
+} // namespace
+
+namespace {
+
+ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
+{
+    // The IO classes tried, in this order; each recognises its files by content (magic, header size).
+    std::vector<std::pair<std::string, itk::ImageIOBase::Pointer>> ios = {
+        {"nrrd", itk::NrrdImageIO::New().GetPointer()},
+        {"metaimage", itk::MetaImageIO::New().GetPointer()},
+        {"minc", itk::MINCImageIO::New().GetPointer()},
+        {"dicom", itk::GDCMImageIO::New().GetPointer()},
+    };
+    std::string format;
+    itk::ImageIOBase::Pointer io;
+    for (auto& [name, candidate] : ios) {
+        bool can = false;
+        try {
+            can = candidate->CanReadFile(path.c_str());
+        } catch (const itk::ExceptionObject&) {
+            can = false;
+        }
+        if (can) {
+            format = name;
+            io = candidate;
+            break;
+        }
+    }
+    if (!io)
+        throw InputError("'" + path + "' is not a format vdb_isofit reads (NIfTI .nii/.nii.gz/.hdr, NRRD .nrrd/.nhdr, "
+                         "MetaImage .mha/.mhd, MINC .mnc, DICOM, INR .inr, or OpenVDB .vdb); convert it to one of them");
+    ScanInfo info;
+    info.format = format;
+    info.transformSource = "header";
+    ImageF3::Pointer image;
+    try {
+        io->SetFileName(path);
+        io->ReadImageInformation();
+        check_header(*io, path);
+        info.dataType = type_name(io->GetComponentType());
+        info.bigEndian = io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian;
+        if (io->GetNumberOfDimensions() > 3)
+            for (unsigned d = 3; d < io->GetNumberOfDimensions(); ++d)
+                if (io->GetDimensions(d) > 1) {
+                    info.notes.push_back("4D or higher: only the first 3D volume was read");
+                    break;
+                }
+        if (format == "dicom") {
+            auto* g = static_cast<itk::GDCMImageIO*>(io.GetPointer());
+            info.scaleSlope = g->GetRescaleSlope();
+            info.scaleIntercept = g->GetRescaleIntercept();
+        }
+        auto reader = itk::ImageFileReader<ImageF3>::New();
+        reader->SetImageIO(io);
+        reader->SetFileName(path);
+        reader->Update();
+        image = reader->GetOutput();
+    } catch (const InputError&) {
+        throw;
+    } catch (const itk::ExceptionObject& e) {
+        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + itk_reason(e) +
+                         "); the file is truncated or corrupt, re-export it");
+    } catch (const std::exception& e) {
+        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + e.what() +
+                         "); the file is truncated or corrupt, re-export it");
+    }
+    return build_scan_grid(raw_from_image(*image), info, path, options);
+}
+
+} // namespace
+
+ScanVolume read_itk_file(const std::string& path, const ScanReadOptions& options)
+{
+    return read_with(path, options);
+}
+
+std::vector<DicomSeries> list_dicom_series(const std::string& dir)
+{
+    require_dir(dir);
+    std::lock_guard<std::mutex> lock(gDicomMutex);
+    auto names = series_names(dir);
+    return list_series_locked(dir, *names);
+}
+
+ScanVolume read_dicom_series(const std::string& dir, const ScanReadOptions& options)
+{
+    require_dir(dir);
+    std::lock_guard<std::mutex> lock(gDicomMutex);
+    auto names = series_names(dir);
+    const std::vector<DicomSeries> all = list_series_locked(dir, *names);
+    if (all.empty())
+        throw InputError("'" + dir + "' holds no DICOM files; pass the folder of a DICOM series, or a scan file");
+    std::string listing;
+    for (const auto& s : all) listing += (listing.empty() ? "" : ", ") + describe(s);
+    const DicomSeries* chosen = nullptr;
+    if (!options.series.empty()) {
+        for (const auto& s : all)
+            if (s.uid == options.series) chosen = &s;
+        if (!chosen)
+            throw InputError("'" + dir + "' has no DICOM series '" + options.series + "'; its series: " + listing);
+    } else if (all.size() > 1) {
+        throw InputError("'" + dir + "' holds " + std::to_string(all.size()) + " DICOM series: " + listing +
+                         "; pick one with --series UID");
+    } else {
+        chosen = &all.front();
+    }
+    const std::vector<std::string> files = names->GetFileNames(chosen->uid);
+    if (files.size() < 2)
+        throw InputError("'" + dir + "' series " + chosen->uid + " has " + std::to_string(files.size()) +
+                         " slice: 2D data, not a volume; give the folder holding all slices of the series");
+
+    ScanInfo info;
+    info.format = "dicom-series";
+    info.transformSource = "slices";
+    info.seriesUid = chosen->uid;
+    info.slices = files.size();
+    auto io = itk::GDCMImageIO::New();
+    ImageF3::Pointer image;
+    std::vector<std::array<double, 3>> positions;
+    double iop[6] = {1, 0, 0, 0, 1, 0};
+    try {
+        io->SetFileName(files.front());
+        io->ReadImageInformation();
+        if (io->GetNumberOfComponents() != 1 || io->GetPixelType() != itk::IOPixelEnum::SCALAR)
+            throw InputError("'" + dir + "' series " + chosen->uid + " is a " +
+                             itk::ImageIOBase::GetPixelTypeAsString(io->GetPixelType()) +
+                             " image, not a scalar volume; give a greyscale series");
+        auto reader = itk::ImageSeriesReader<ImageF3>::New();
+        reader->SetImageIO(io);
+        reader->SetFileNames(files);
+        reader->Update();
+        image = reader->GetOutput();
+        info.dataType = type_name(io->GetComponentType());
+        info.scaleSlope = io->GetRescaleSlope();
+        info.scaleIntercept = io->GetRescaleIntercept();
+        const auto* dicts = reader->GetMetaDataDictionaryArray();
+        for (size_t i = 0; dicts && i < dicts->size(); ++i) {
+            double p[3];
+            if (!parse3(meta_string(*(*dicts)[i], "0020|0032"), p))
+                throw InputError("'" + files[i] + "' has no Image Position (Patient); the series cannot be stacked, "
+                                 "re-export it from the scanner or PACS");
+            positions.push_back({{p[0], p[1], p[2]}});
+            if (i == 0 && !parse6(meta_string(*(*dicts)[i], "0020|0037"), iop))
+                throw InputError("'" + files[i] + "' has no Image Orientation (Patient); re-export the series");
+        }
+    } catch (const InputError&) {
+        throw;
+    } catch (const itk::ExceptionObject& e) {
+        throw InputError("'" + dir + "' series " + chosen->uid + " cannot be read (" + itk_reason(e) +
+                         "); a slice is truncated or corrupt, re-export the series");
+    }
+    if (positions.size() != files.size())
+        throw InputError("'" + dir + "' series " + chosen->uid + ": slice positions could not be read; re-export it");
+
+    // ITK stacks the slices with the spacing of the first and last positions and only warns about gaps
+    // (itkWarningMacro); a missing or duplicated slice would put every slice after it at the wrong place.
+    // So the gaps along the slice normal are checked here.
+    const double nrm[3] = {iop[1] * iop[5] - iop[2] * iop[4], iop[2] * iop[3] - iop[0] * iop[5],
+                           iop[0] * iop[4] - iop[1] * iop[3]};
+    std::vector<double> along(positions.size());
+    for (size_t i = 0; i < positions.size(); ++i)
+        along[i] = positions[i][0] * nrm[0] + positions[i][1] * nrm[1] + positions[i][2] * nrm[2];
+    // The reference spacing is the smallest gap: a missing slice makes one gap twice it.
+    double step = along[1] - along[0];
+    for (size_t i = 2; i < along.size(); ++i)
+        if (std::abs(along[i] - along[i - 1]) < std::abs(step)) step = along[i] - along[i - 1];
+    if (!(std::abs(step) > 1e-6))
+        throw InputError("'" + dir + "' series " + chosen->uid + " has slices at the same position (duplicates, or a "
+                         "time series in one folder); keep one volume's slices in the folder");
+    for (size_t i = 1; i < along.size(); ++i) {
+        const double gap = along[i] - along[i - 1];
+        if (std::abs(gap - step) > 0.01 * std::abs(step)) {
+            const std::string where = "between " + fmt(along[i - 1]) + " and " + fmt(along[i]) + " mm along the normal";
+            if (gap / step > 1.5)
+                throw InputError("'" + dir + "' series " + chosen->uid + " is missing a slice " + where + " (gap " +
+                                 fmt(std::abs(gap)) + " mm, spacing " + fmt(std::abs(step)) +
+                                 " mm); copy the whole series into the folder");
+            throw InputError("'" + dir + "' series " + chosen->uid + " has unevenly spaced slices " + where + " (gap " +
+                             fmt(std::abs(gap)) + " mm, mean " + fmt(std::abs(step)) +
+                             " mm); resample it to even spacing first");
+        }
+    }
+    RawScan raw = raw_from_image(*image);
+    // The stacking axis from the positions themselves (first to last slice, per slice, LPS -> RAS), so a
+    // series stacked against its normal or with a gantry tilt (sheared) is placed as the slices say.
+    const double f[3] = {-1.0, -1.0, 1.0};
+    for (int r = 0; r < 3; ++r) {
+        raw.A[r][2] = f[r] * (positions.back()[r] - positions.front()[r]) / double(positions.size() - 1);
+        raw.t[r] = f[r] * positions.front()[r];
+    }
+    return build_scan_grid(raw, info, dir, options);
+}
+
+} // namespace vdb_isofit
