@@ -9,7 +9,7 @@
 #   --with-blender  also Debian's Blender (3.4), for the blender-import test (skipped without it). Measured
 #                   here: 180 packages, 215 MB download, 713 MB on disk, 6 min 16 s on a busy machine.
 set -euo pipefail
-PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev time python3)
+PKGS=(cmake g++ make pkg-config libopenvdb-dev libboost-iostreams-dev zlib1g-dev libtbb-dev libblosc-dev catch2 libnifti2-dev libinsighttoolkit5-dev time python3)
 for arg in "$@"; do
   case "$arg" in
     --bench) PKGS+=(python3-vtk9) ;;

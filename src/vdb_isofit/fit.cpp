@@ -434,6 +434,8 @@ FitResult start_result(const Volume& volume, const Pyramid& pyr)
     st.grid = volume.gridName;
     st.kind = volume.kind == VolumeKind::LevelSet ? "level set" : "fog";
     st.iso = volume.iso;
+    st.isoSource = volume.isoSource;
+    st.worldFrame = volume.worldFrame;
     st.secondsRead = volume.secondsRead;
     st.secondsPrepare = volume.secondsPrepare;
     st.warnings = volume.warnings;
