@@ -46,6 +46,18 @@ std::string nifti_type_name(int datatype)
     }
 }
 
+/// true if `path` ends with one of `suffixes`, case-insensitively.
+bool ends_with_any(const std::string& path, std::initializer_list<const char*> suffixes)
+{
+    std::string low = path;
+    for (auto& c : low) c = char(std::tolower(static_cast<unsigned char>(c)));
+    for (const char* s : suffixes) {
+        const size_t n = std::strlen(s);
+        if (low.size() >= n && low.compare(low.size() - n, n, s) == 0) return true;
+    }
+    return false;
+}
+
 /// Bounded reading of a single-file NIfTI (.nii, .nii.gz) before libnifti sees it: libnifti allocates
 /// what the header announces (the extensions up to vox_offset, then every voxel of every volume) before
 /// finding the file short, so a few hundred bytes could make it take gigabytes. Here the header's
@@ -53,7 +65,7 @@ std::string nifti_type_name(int datatype)
 /// counted without keeping them. Pairs (.hdr/.img) keep libnifti's own checks.
 void check_nifti_size(const std::string& path)
 {
-    if (!(ends_with(path, ".nii") || ends_with(path, ".nii.gz"))) return;
+    if (!ends_with_any(path, {".nii", ".nii.gz"})) return;
     gzFile gz = gzopen(path.c_str(), "rb");
     if (!gz) throw InputError("cannot open '" + path + "'; check the path and permissions");
     struct Close
@@ -347,16 +359,6 @@ bool has_inr_magic(const std::string& path)
     return got == 13 && std::memcmp(head, "#INRIMAGE-4#{", 13) == 0;
 }
 
-bool ends_with_any(const std::string& path, std::initializer_list<const char*> suffixes)
-{
-    std::string low = path;
-    for (auto& c : low) c = char(std::tolower(static_cast<unsigned char>(c)));
-    for (const char* s : suffixes) {
-        const size_t n = std::strlen(s);
-        if (low.size() >= n && low.compare(low.size() - n, n, s) == 0) return true;
-    }
-    return false;
-}
 
 } // namespace
 
