@@ -1,6 +1,6 @@
 #include "vdb_isofit/base_mesh.h"
 
-#include "vdb_isofit/decimate.h"
+#include "vdb_isofit/mesh_edit.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/volume.h"
 

@@ -4,6 +4,7 @@
 #include "vdb_isofit/fit.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/timer.h"
 #include "vdb_isofit/volume.h"
 
 #include <tbb/blocked_range.h>
@@ -21,11 +22,8 @@ namespace vdb_isofit {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double seconds_since(Clock::time_point t0)
-{
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
+using detail::Clock;
+using detail::seconds_since;
 
 void say(const FitOptions& o, const std::string& line)
 {

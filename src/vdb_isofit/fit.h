@@ -17,7 +17,9 @@
 
 #include "vdb_isofit/base_map.h"
 #include "vdb_isofit/base_mesh.h"
+#include "vdb_isofit/coarsen.h"
 #include "vdb_isofit/decimate.h"
+#include "vdb_isofit/improve.h"
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/hierarchy.h"
@@ -185,11 +187,11 @@ struct ExtractOptions
     double alpha = 0.5;           ///< decimation threshold alpha * 2^L h (paper: 0.5), voxels of level L, > 0
     DecimateOptions decimate;     ///< see decimate.h (alpha and voxelSize are set from the fields above)
     bool improveBaseMesh = true;  ///< flips/remeshing/smoothing of the base mesh (beyond the paper)
-    ImproveOptions improve;       ///< see decimate.h
+    ImproveOptions improve;       ///< see improve.h
     /// When the automatic level count was cut short by the topology guard to level 0 alone (pyramid.h: max
     /// dilation closes the handles of real scans, e.g. the MRI brain's sulci at level 1), the base mesh is
     /// the full-resolution marching-cubes mesh and the fit has nothing to refine. true: it is coarsened by
-    /// coarsen_base_mesh() (decimate.h: link condition, so components and genus are kept; error bound
+    /// coarsen_base_mesh() (coarsen.h: link condition, so components and genus are kept; error bound
     /// against phi^0, so it does not bridge sulci), improved without remeshing under an error bound, and
     /// (guardedFit) fitted, or output as it is. Off by default (opt-in) because it trades shape for
     /// triangles and accuracy; measured on the MRI brain (--iso 16, against OpenVDB MC's 355k triangles,

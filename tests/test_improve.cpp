@@ -1,0 +1,148 @@
+#include "helpers.h"
+
+#include "vdb_isofit/base_mesh.h"
+#include "vdb_isofit/coarsen.h"
+#include "vdb_isofit/improve.h"
+#include "vdb_isofit/decimate.h"
+#include "vdb_isofit/errors.h"
+
+#include <catch2/catch.hpp>
+#include <openvdb/tools/Interpolation.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include <tbb/global_control.h>
+
+using namespace vdb_isofit;
+using namespace vdb_isofit::test;
+
+namespace {
+
+struct Case
+{
+    const char* name;
+    TestShape shape;
+};
+
+} // namespace
+
+TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coarse meshes", "[improve]")
+{
+    // what the coarsest level of a 128^3..256^3 volume looks like: 24^3..32^3 voxels
+    const double h = 1.0;
+    const Case cases[] = {
+        {"sphere", standard_shape(ShapeKind::Sphere, 24, h)},
+        {"torus", standard_shape(ShapeKind::Torus, 32, h)},
+        {"hollow sphere", standard_shape(ShapeKind::HollowSphere, 32, h)},
+        {"thin shell", hollow_sphere_shape(12.0, 10.5)},
+        {"vessel", standard_shape(ShapeKind::Vessel, 32, h)},
+    };
+    for (const Case& c : cases) {
+        auto phi = make_level_set_grid(c.shape, h);
+        Mesh m = extract_base_mesh(*phi);
+        DecimateOptions dopt;
+        dopt.voxelSize = h;
+        decimate(m, dopt);
+        const MeshTopology before = mesh_topology(m);
+        const MeshStats q0 = mesh_stats(m);
+        const ImproveStats st = improve_base_mesh(m, *phi);
+        const MeshStats q1 = mesh_stats(m);
+        INFO(c.name << ": min angle mean " << q0.minAngleMeanDegrees << " -> " << q1.minAngleMeanDegrees << ", <30 "
+                    << q0.shareMinAngleBelow30 << " -> " << q1.shareMinAngleBelow30 << ", valence 6 " << q0.shareValence6 << " -> "
+                    << q1.shareValence6 << "; flips " << st.flips << " splits " << st.splits << " collapses "
+                    << st.collapses);
+        REQUIRE_NOTHROW(require_valid(m, "improve_base_mesh"));
+        CHECK(enclosed_volume(m) > 0.0);
+        const MeshTopology after = mesh_topology(m);
+        CHECK(after.components == before.components);
+        CHECK(after.euler == before.euler);
+        CHECK(after.components == c.shape.components);
+        CHECK(q1.minAngleMeanDegrees > q0.minAngleMeanDegrees);
+        CHECK(q1.shareValence6 > q0.shareValence6);
+        CHECK(q1.shareMinAngleBelow30 < q0.shareMinAngleBelow30);
+        // issue 4's shape targets hold on the base mesh already (valence: red splits add valence-6 vertices)
+        CHECK(q1.minAngleMeanDegrees >= 50.0);
+        CHECK(q1.shareMinAngleBelow30 < 0.01);
+        CHECK(q1.shareValence6 > 0.7);
+        CHECK(st.minAngleMeanAfter == Approx(q1.minAngleMeanDegrees));
+        CHECK(st.valence6Before == Approx(q0.shareValence6));
+        // edge lengths near the target (one voxel of phi's level)
+        CHECK(q1.edgeLengthMean == Approx(h).epsilon(0.25));
+        // the vertices sit on the trilinear iso-surface of phi (world units = voxels here)
+        auto acc = phi->getConstAccessor();
+        double meanAbs = 0.0, maxAbs = 0.0;
+        for (const Vec3& p : m.points) {
+            const double a = std::abs(openvdb::tools::BoxSampler::sample(acc, phi->worldToIndex(p)));
+            meanAbs += a;
+            maxAbs = std::max(maxAbs, a);
+        }
+        meanAbs /= double(m.points.size());
+        CHECK(meanAbs < 0.01 * h);
+        CHECK(maxAbs < 0.25 * h);
+    }
+}
+
+TEST_CASE("improve_base_mesh keeps a closed manifold after every edit kind alone", "[improve]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Torus, 24, 1.0);
+    auto phi = make_level_set_grid(shape, 1.0);
+    const Mesh base = extract_base_mesh(*phi);
+    for (int variant = 0; variant < 3; ++variant) {
+        Mesh m = base;
+        ImproveOptions opt;
+        opt.rounds = 2;
+        opt.finalRoundsWithoutRemesh = 0;
+        opt.remesh = variant == 0;
+        opt.flips = variant == 1;
+        opt.smoothingIterations = variant == 2 ? 3 : 0;
+        const ImproveStats st = improve_base_mesh(m, *phi, opt);
+        INFO("variant " << variant);
+        REQUIRE_NOTHROW(require_valid(m, "improve variant"));
+        CHECK(mesh_topology(m).genus == 1);
+        if (variant == 0) CHECK(st.splits + st.collapses > 0);
+        if (variant == 1) CHECK(st.flips > 0);
+        if (variant != 1) CHECK(st.flips == 0);
+        if (variant == 2) CHECK(m.triangles.size() == base.triangles.size());
+    }
+    Mesh m = base;
+    ImproveOptions bad;
+    bad.smoothingDamping = 0.0;
+    CHECK_THROWS_AS(improve_base_mesh(m, *phi, bad), OptionError);
+}
+
+TEST_CASE("base mesh, decimation and improvement are the same for 1 and 2 threads", "[improve]")
+{
+    const TestShape shape = standard_shape(ShapeKind::Vessel, 32, 1.0);
+    auto phi = make_level_set_grid(shape, 1.0);
+    auto run = [&](int threads) {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+        Mesh m = extract_base_mesh(*phi);
+        decimate(m, {});
+        improve_base_mesh(m, *phi);
+        return m;
+    };
+    const Mesh a = run(1), b = run(2);
+    REQUIRE(a.triangles == b.triangles);
+    REQUIRE(a.points == b.points);
+}
+
+TEST_CASE("improve_base_mesh with an error guard keeps every face near the surface", "[improve]")
+{
+    auto phi = make_level_set_grid(torus_shape(14.0, 12.75), 1.0);
+    Mesh m = extract_base_mesh(*phi);
+    coarsen_base_mesh(m, *phi);
+    ImproveOptions io;
+    io.remesh = false;
+    io.maxErrorVoxels = 0.3;
+    const ImproveStats st = improve_base_mesh(m, *phi, io);
+    INFO(st.flips << " flips, " << st.rejectedMoves << " moves undone, " << st.rejectedError << " by the guard");
+    REQUIRE_NOTHROW(require_valid(m, "improve with guard"));
+    CHECK(mesh_topology(m).genus == 1);
+    const TestShape torus = torus_shape(14.0, 12.75);
+    double worst = 0.0;
+    for (const Tri& t : m.triangles)
+        worst = std::max(worst, std::abs(torus.sdf((m.points[t[0]] + m.points[t[1]] + m.points[t[2]]) / 3.0)));
+    CHECK(worst <= 0.35);
+    CHECK(st.minAngleMeanAfter >= st.minAngleMeanBefore);
+}
