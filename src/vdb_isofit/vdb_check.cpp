@@ -318,30 +318,28 @@ void check_tree(Cursor& c, VdbGridLayout& g, uint32_t compression, size_t valueB
     // Leaf buffers come in the root's (sorted) order, so the children must be stored sorted and unique for
     // the buffers to line up with the topology.
     std::vector<const unsigned char*> leafMasks; // each leaf's value mask in the topology, in file order
+    // One internal node (level 5 or 4): child and value masks, the tile values; returns the child count,
+    // checked against the bytes left (each child needs at least minChildBytes).
+    auto internalNode = [&](size_t maskBytes, uint32_t valueCount, uint64_t minChildBytes, const char* kids) {
+        const unsigned char* childMask = c.bytes(maskBytes, "node child mask");
+        const unsigned char* valueMask = c.bytes(maskBytes, "node value mask");
+        check_values(c, compression, g.halfFloat, valueBytes, valueCount, popcount(valueMask, maskBytes),
+                     maskBytes, "an internal node");
+        ++g.internalNodes;
+        const uint32_t children = popcount(childMask, maskBytes);
+        if (uint64_t(children) * minChildBytes > c.left())
+            c.fail("an internal node announces " + std::to_string(children) + " " + kids + ", more than the " +
+                   std::to_string(c.left()) + " bytes left can hold");
+        return children;
+    };
     std::array<int32_t, 3> previous{};
     for (uint32_t n = 0; n < numChildren; ++n) {
         const auto o = origin("root child origin");
         if (n > 0 && !(previous < o)) c.fail("root children are not stored in increasing order");
         previous = o;
-        const unsigned char* child5 = c.bytes(kMask5, "node child mask");
-        const unsigned char* value5 = c.bytes(kMask5, "node value mask");
-        check_values(c, compression, g.halfFloat, valueBytes, kValues5, popcount(value5, kMask5), kMask5,
-                     "an internal node");
-        ++g.internalNodes;
-        const uint32_t children5 = popcount(child5, kMask5);
-        if (uint64_t(children5) * (2 * kMask4 + 1) > c.left())
-            c.fail("an internal node announces " + std::to_string(children5) + " children, more than the " +
-                   std::to_string(c.left()) + " bytes left can hold");
+        const uint32_t children5 = internalNode(kMask5, kValues5, 2 * kMask4 + 1, "children");
         for (uint32_t i = 0; i < children5; ++i) {
-            const unsigned char* child4 = c.bytes(kMask4, "node child mask");
-            const unsigned char* value4 = c.bytes(kMask4, "node value mask");
-            check_values(c, compression, g.halfFloat, valueBytes, kValues4, popcount(value4, kMask4), kMask4,
-                         "an internal node");
-            ++g.internalNodes;
-            const uint32_t leaves = popcount(child4, kMask4);
-            if (uint64_t(leaves) * kMask3 > c.left())
-                c.fail("an internal node announces " + std::to_string(leaves) + " leaves, more than the " +
-                       std::to_string(c.left()) + " bytes left can hold");
+            const uint32_t leaves = internalNode(kMask4, kValues4, kMask3, "leaves");
             for (uint32_t l = 0; l < leaves; ++l) leafMasks.push_back(c.bytes(kMask3, "leaf value mask"));
         }
     }
@@ -370,7 +368,8 @@ void check_tree(Cursor& c, VdbGridLayout& g, uint32_t compression, size_t valueB
             if ((compression & openvdb::io::COMPRESS_ACTIVE_MASK) && delayed.meta.getMask(l) != r.mode)
                 c.fail("delayed-load metadata disagrees with leaf " + std::to_string(l) + "'s compression mode");
             // OpenVDB skips a compressed leaf by the stored size, and reads past the list when there is none.
-            if (compressedData && (!delayed.sizes || delayed.meta.getCompressedSize(l) != r.dataBytes))
+            if (compressedData && (!delayed.sizes || delayed.meta.getCompressedSize(l) < 0 ||
+                                   uint64_t(delayed.meta.getCompressedSize(l)) != r.dataBytes))
                 c.fail("delayed-load metadata disagrees with leaf " + std::to_string(l) + "'s compressed size");
         }
     }
