@@ -37,7 +37,9 @@ target_link_libraries(vdb_isofit PUBLIC OpenVDB::openvdb TBB::tbb Threads::Threa
 # (GDCM); only its IO modules are used. INR (no ITK reader) is parsed in scan_io.cpp with zlib; NIfTI is read
 # with libnifti2 (scan_io.h says why not with ITK). ITKIONIFTI must stay out: its bundled libITKniftiio
 # exports the same symbols as libnifti2 (nifti_image_read, ...) with NIfTI-1 layouts.
-set(VDB_ISOFIT_ITK_MODULES ITKCommon ITKIOImageBase ITKIONRRD ITKIOMeta ITKIOGDCM ITKIOMINC)
+# ITKGDCM and ITKMINC (the libraries under ITKIOGDCM and ITKIOMINC): scan_itk.cpp routes GDCM's and
+# libminc's messages away from stderr itself (gdcm::Trace, milog_set_verbosity).
+set(VDB_ISOFIT_ITK_MODULES ITKCommon ITKIOImageBase ITKIONRRD ITKIOMeta ITKIOGDCM ITKIOMINC ITKGDCM ITKMINC)
 find_package(ITK 5.2 REQUIRED COMPONENTS ${VDB_ISOFIT_ITK_MODULES})
 # NIfTI through Debian's libnifti2-dev (nifti2_io.h reads NIfTI-1 and -2). Its installed CMake package names
 # library paths that do not exist on Debian, so find the files directly.

@@ -3,7 +3,9 @@ include(Catch)
 # One test file per stage plus end-to-end; every test_*.cpp here joins the suite.
 file(GLOB VDB_ISOFIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 file(GLOB VDB_ISOFIT_TEST_HELPERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/helpers*.cpp)
-add_executable(vdb_isofit_tests main.cpp soak.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
+# scan_fixtures.cpp: the test scan and its writers in every format (ITK, GDCM, libnifti2), for the
+# format and CLI tests only (the soak below links no ITK).
+add_executable(vdb_isofit_tests main.cpp soak.cpp scan_fixtures.cpp ${VDB_ISOFIT_TEST_SOURCES} ${VDB_ISOFIT_TEST_HELPERS})
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
 # The format tests write their scans with ITK's and GDCM's own writers (test_scan_formats.cpp).
 target_include_directories(vdb_isofit_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS} ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})

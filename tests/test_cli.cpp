@@ -1,53 +1,16 @@
+#include "cli_run.h"
 #include "helpers.h"
 
 #include <catch2/catch.hpp>
 #include <openvdb/io/File.h>
 
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
-#include <sys/wait.h>
 
 using namespace vdb_isofit::test;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct CliResult
-{
-    int status = -1;
-    std::string out, err;
-};
-
-std::string slurp(const std::string& path)
-{
-    std::ifstream in(path);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-}
-
-CliResult run_cli(const std::string& args)
-{
-    const std::string out = temp_path("cli_stdout.txt"), err = temp_path("cli_stderr.txt");
-    const std::string cmd = std::string("\"") + VDB_ISOFIT_CLI + "\" " + args + " >\"" + out + "\" 2>\"" + err + "\"";
-    const int rc = std::system(cmd.c_str());
-    CliResult r;
-    r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    return r;
-}
-
-size_t lines(const std::string& s)
-{
-    size_t n = 0;
-    for (char c : s) n += c == '\n';
-    return n;
-}
-
-std::string q(const std::string& s) { return "\"" + s + "\""; }
 
 /// A .vdb with a vec3 grid, a fog sphere "density" and an empty float grid.
 std::string sample_file()

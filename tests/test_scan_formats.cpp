@@ -1,244 +1,38 @@
-// One volume written in every format vdb_isofit reads, with ITK's and GDCM's own writers (NIfTI with
-// libnifti2's writer, INR by hand: ITK has no INR writer), must give the same grid values at the same world positions (RAS, scan_io.h) and
-// the same marching-cubes mesh within a voxel; DICOM series round trips (shuffled files, flipped stacking
-// axis, rescale slope/intercept, oblique orientation); and every bad input is one clear line.
+// One volume written in every format vdb_isofit reads, each by a library's own writer (scan_fixtures.h: ITK
+// for NRRD, MetaImage and MINC; GDCM for a DICOM series and a single DICOM file; libnifti2 for NIfTI and
+// Analyze; INR by hand, nothing on Debian writes it), must give the same grid values at the same world
+// positions (RAS, scan_io.h) and the same marching-cubes mesh within a voxel; DICOM series round trips
+// (shuffled files, flipped stacking axis, rescale slope/intercept, oblique orientation); and every bad
+// input is one clear line. The CLI's runs on the same files: test_cli_formats.cpp.
 #include "helpers.h"
+#include "scan_fixtures.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/iso_value.h"
 #include "vdb_isofit/scan_io.h"
 #include "vdb_isofit/volume.h"
 
 #include <catch2/catch.hpp>
-#include <nifti2_io.h>
-
-#include <itkGDCMImageIO.h>
-#include <itkImage.h>
-#include <itkImageFileWriter.h>
-#include <itkMetaDataObject.h>
-#include <itkMetaImageIO.h>
-#include <itkNrrdImageIO.h>
-#include <itkRGBPixel.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iostream>
 #include <random>
 #include <string>
 #include <vector>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 using namespace vdb_isofit;
+using namespace vdb_isofit::test;
 namespace fs = std::filesystem;
 
 namespace {
-
-fs::path tmp_dir(const std::string& name)
-{
-    fs::path dir = fs::path(vdb_isofit::test::temp_dir()) / name; // this test case's own folder (helpers.h)
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    return dir;
-}
-
-using ImageS3 = itk::Image<short, 3>;
-
-/// The test scan: a CT-like int16 volume, stored value S (DICOM stores S and slope/intercept; the
-/// physical value is slope * S + intercept), a ball of "bone" in "air", with a ramp so that every voxel
-/// position is told apart by its value.
-struct Scan
-{
-    int n[3] = {24, 20, 16};
-    double spacing[3] = {1.0, 1.25, 1.5};   // mm along i, j, k
-    double originLps[3] = {-10.0, 20.0, 5.0};
-    // LPS direction cosines, columns = file axes i, j, k. Default: RAS-aligned (x and y negated in LPS),
-    // so that INR (no orientation) can hold the same scan.
-    double dir[3][3] = {{-1, 0, 0}, {0, -1, 0}, {0, 0, 1}};
-    double slope = 1.0, intercept = 0.0;
-
-    short stored(int i, int j, int k) const
-    {
-        const double c[3] = {n[0] / 2.0, n[1] / 2.0, n[2] / 2.0};
-        const double d = std::sqrt(std::pow((i - c[0]) * spacing[0], 2) + std::pow((j - c[1]) * spacing[1], 2) +
-                                   std::pow((k - c[2]) * spacing[2], 2));
-        const double v = d < 7.0 ? 1200.0 - 30.0 * d : 10.0 + 2.0 * i + 0.5 * j + 0.25 * k;
-        return short(std::lround(v));
-    }
-    double value(int i, int j, int k) const { return slope * stored(i, j, k) + intercept; }
-    /// World position (RAS) of file voxel (i, j, k).
-    openvdb::Vec3d world(int i, int j, int k) const
-    {
-        const double ijk[3] = {double(i), double(j), double(k)};
-        openvdb::Vec3d lps;
-        for (int r = 0; r < 3; ++r) {
-            lps[r] = originLps[r];
-            for (int c = 0; c < 3; ++c) lps[r] += dir[r][c] * spacing[c] * ijk[c];
-        }
-        return openvdb::Vec3d(-lps[0], -lps[1], lps[2]);
-    }
-    ImageS3::Pointer image() const
-    {
-        auto img = ImageS3::New();
-        ImageS3::SizeType size;
-        for (int a = 0; a < 3; ++a) size[a] = n[a];
-        img->SetRegions(ImageS3::RegionType(size));
-        img->Allocate();
-        ImageS3::SpacingType sp;
-        ImageS3::PointType o;
-        ImageS3::DirectionType d;
-        for (int a = 0; a < 3; ++a) {
-            sp[a] = spacing[a];
-            o[a] = originLps[a];
-            for (int b = 0; b < 3; ++b) d[a][b] = dir[a][b];
-        }
-        img->SetSpacing(sp);
-        img->SetOrigin(o);
-        img->SetDirection(d);
-        for (int k = 0; k < n[2]; ++k)
-            for (int j = 0; j < n[1]; ++j)
-                for (int i = 0; i < n[0]; ++i) img->SetPixel({{i, j, k}}, stored(i, j, k));
-        return img;
-    }
-};
-
-template<typename IO>
-std::string write_itk(const Scan& s, const fs::path& path)
-{
-    auto writer = itk::ImageFileWriter<ImageS3>::New();
-    writer->SetImageIO(IO::New());
-    writer->SetFileName(path.string());
-    writer->SetInput(s.image());
-    writer->Update();
-    return path.string();
-}
-
-/// NIfTI-1 through libnifti2's writer: int16, the scan's matrix as sform (RAS: LPS with x, y negated).
-std::string write_nifti(const Scan& s, const fs::path& path)
-{
-    const int64_t dims[8] = {3, s.n[0], s.n[1], s.n[2], 1, 1, 1, 1};
-    nifti_image* nim = nifti_make_new_nim(dims, DT_INT16, 1);
-    REQUIRE(nim != nullptr);
-    const double f[3] = {-1, -1, 1};
-    for (int r = 0; r < 4; ++r)
-        for (int c = 0; c < 4; ++c) nim->sto_xyz.m[r][c] = (r == 3) ? (c == 3 ? 1.0 : 0.0) : 0.0;
-    for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) nim->sto_xyz.m[r][c] = f[r] * s.dir[r][c] * s.spacing[c];
-        nim->sto_xyz.m[r][3] = f[r] * s.originLps[r];
-    }
-    nim->sform_code = NIFTI_XFORM_SCANNER_ANAT;
-    nim->qform_code = 0;
-    for (int a = 0; a < 3; ++a) nim->pixdim[a + 1] = s.spacing[a];
-    nim->dx = s.spacing[0]; nim->dy = s.spacing[1]; nim->dz = s.spacing[2];
-    nim->xyz_units = NIFTI_UNITS_MM;
-    auto* data = static_cast<int16_t*>(nim->data);
-    for (int k = 0; k < s.n[2]; ++k)
-        for (int j = 0; j < s.n[1]; ++j)
-            for (int i = 0; i < s.n[0]; ++i) data[(size_t(k) * s.n[1] + j) * s.n[0] + i] = s.stored(i, j, k);
-    const std::string name = path.string();
-    REQUIRE(nifti_set_filenames(nim, name.c_str(), 0, 1) == 0);
-    nifti_image_write(nim);
-    nifti_image_free(nim);
-    return name;
-}
-
-/// A DICOM series, one file per slice, written by GDCM (through itk::GDCMImageIO) with the slice's
-/// position and orientation and the rescale tags. `order` maps file number -> slice k (a shuffle), and
-/// `skip` leaves out slice k (a missing slice), `uid` the series.
-std::string write_dicom_series(const Scan& s, const fs::path& dir, const std::vector<int>& order, int skip = -1,
-                               const std::string& uid = "1.2.826.0.1.3680043.2.1125.1.1",
-                               const std::string& description = "test CT")
-{
-    fs::create_directories(dir);
-    const ImageS3::Pointer full = s.image();
-    for (size_t f = 0; f < order.size(); ++f) {
-        const int k = order[f];
-        if (k == skip) continue;
-        auto slice = ImageS3::New();
-        ImageS3::SizeType size;
-        size[0] = s.n[0];
-        size[1] = s.n[1];
-        size[2] = 1;
-        slice->SetRegions(ImageS3::RegionType(size));
-        slice->Allocate();
-        slice->SetSpacing(full->GetSpacing());
-        slice->SetDirection(full->GetDirection());
-        ImageS3::PointType o;
-        for (int r = 0; r < 3; ++r) o[r] = s.originLps[r] + s.dir[r][2] * s.spacing[2] * k;
-        slice->SetOrigin(o);
-        for (int j = 0; j < s.n[1]; ++j)
-            // GDCMImageIO takes the image as rescaled values and stores (value - intercept) / slope.
-            for (int i = 0; i < s.n[0]; ++i) slice->SetPixel({{i, j, 0}}, short(std::lround(s.value(i, j, k))));
-        auto io = itk::GDCMImageIO::New();
-        io->KeepOriginalUIDOn();
-        // The writer hands the image's dictionary to the IO, so the tags go on the slice image.
-        itk::MetaDataDictionary& d = slice->GetMetaDataDictionary();
-        itk::EncapsulateMetaData<std::string>(d, "0008|0060", "CT");
-        itk::EncapsulateMetaData<std::string>(d, "0008|103e", description);
-        itk::EncapsulateMetaData<std::string>(d, "0020|000d", "1.2.826.0.1.3680043.2.1125.1");
-        itk::EncapsulateMetaData<std::string>(d, "0020|000e", uid);
-        itk::EncapsulateMetaData<std::string>(d, "0008|0018", uid + "." + std::to_string(k + 1));
-        itk::EncapsulateMetaData<std::string>(d, "0020|0013", std::to_string(k + 1));
-        itk::EncapsulateMetaData<std::string>(d, "0028|1053", std::to_string(s.slope));
-        itk::EncapsulateMetaData<std::string>(d, "0028|1052", std::to_string(s.intercept));
-        auto writer = itk::ImageFileWriter<ImageS3>::New();
-        writer->SetImageIO(io);
-        writer->SetFileName((dir / ("IM" + std::to_string(1000 + f) + ".dcm")).string());
-        writer->SetInput(slice);
-        writer->Update();
-    }
-    return dir.string();
-}
-
-std::vector<int> identity_order(int n)
-{
-    std::vector<int> o(size_t(n), 0);
-    for (int k = 0; k < n; ++k) o[size_t(k)] = k;
-    return o;
-}
-
-/// INR by hand (the header text the INR parser reads; CGAL writes the same): float32, RAS-aligned only.
-std::string write_inr(const Scan& s, const fs::path& path)
-{
-    const openvdb::Vec3d o = s.world(0, 0, 0);
-    std::string head = "#INRIMAGE-4#{\nXDIM=" + std::to_string(s.n[0]) + "\nYDIM=" + std::to_string(s.n[1]) +
-                       "\nZDIM=" + std::to_string(s.n[2]) + "\nVDIM=1\nTYPE=float\nPIXSIZE=32 bits\nCPU=decm\nVX=" +
-                       std::to_string(s.spacing[0]) + "\nVY=" + std::to_string(s.spacing[1]) + "\nVZ=" +
-                       std::to_string(s.spacing[2]) + "\nTX=" + std::to_string(o[0]) + "\nTY=" + std::to_string(o[1]) +
-                       "\nTZ=" + std::to_string(o[2]) + "\n";
-    while ((head.size() + 4) % 256 != 0) head += "\n";
-    head += "##}\n";
-    std::ofstream out(path, std::ios::binary);
-    out.write(head.data(), std::streamsize(head.size()));
-    for (int k = 0; k < s.n[2]; ++k)
-        for (int j = 0; j < s.n[1]; ++j)
-            for (int i = 0; i < s.n[0]; ++i) {
-                const float v = float(s.value(i, j, k));
-                out.write(reinterpret_cast<const char*>(&v), 4);
-            }
-    return path.string();
-}
-
-/// Every file voxel's value at its world position.
-void check_world_values(const ScanVolume& vol, const Scan& s)
-{
-    auto acc = vol.grid->getConstAccessor();
-    double worst = 0.0;
-    size_t wrong = 0;
-    for (int k = 0; k < s.n[2]; ++k)
-        for (int j = 0; j < s.n[1]; ++j)
-            for (int i = 0; i < s.n[0]; ++i) {
-                const openvdb::Vec3d ijk = vol.grid->transform().worldToIndex(s.world(i, j, k));
-                const openvdb::Coord c(openvdb::Coord::round(ijk));
-                worst = std::max(worst, (ijk - c.asVec3d()).length());
-                if (std::abs(acc.getValue(c) - s.value(i, j, k)) > 1e-3 * (1.0 + std::abs(s.value(i, j, k)))) {
-                    if (wrong == 0) UNSCOPED_INFO("first wrong voxel " << i << " " << j << " " << k << ": grid " << acc.getValue(c) << " at " << c << ", expected " << s.value(i, j, k));
-                    ++wrong;
-                }
-            }
-    CHECK(wrong == 0);
-    CHECK(worst < 1e-4);
-}
 
 /// Marching cubes of the volume at `iso`, in the input's world (what extract() writes).
 std::vector<openvdb::Vec3d> mc_points(const std::string& path, double iso)
@@ -250,21 +44,6 @@ std::vector<openvdb::Vec3d> mc_points(const std::string& path, double iso)
     std::vector<openvdb::Vec3d> out;
     for (const auto& q : p.points) out.push_back(v.to_input_world(openvdb::Vec3d(q)));
     return out;
-}
-
-/// Largest distance from a point of `a` to the nearest point of `b` (both ways), brute force.
-double hausdorff(const std::vector<openvdb::Vec3d>& a, const std::vector<openvdb::Vec3d>& b)
-{
-    auto one = [](const std::vector<openvdb::Vec3d>& x, const std::vector<openvdb::Vec3d>& y) {
-        double worst = 0.0;
-        for (const auto& p : x) {
-            double best = 1e300;
-            for (const auto& q : y) best = std::min(best, (p - q).lengthSqr());
-            worst = std::max(worst, best);
-        }
-        return std::sqrt(worst);
-    };
-    return std::max(one(a, b), one(b, a));
 }
 
 std::string error_of(const std::function<void()>& f)
@@ -283,14 +62,22 @@ TEST_CASE("one scan in every format: same values at the same RAS positions, same
 {
     openvdb::initialize();
     Scan s;
+    // Analyze 7.5 has no origin (the reader places voxel (0,0,0) at 0): the same scan moved there.
+    Scan a = s;
+    for (double& o : a.originLps) o = 0.0;
+    const openvdb::Vec3d shift = s.world(0, 0, 0) - a.world(0, 0, 0);
     const fs::path dir = tmp_dir("every_format");
-    struct Entry { std::string name, path, format; };
+    struct Entry { std::string name, path, format; const Scan* scan; };
     std::vector<Entry> files = {
-        {"NIfTI", write_nifti(s, dir / "scan.nii.gz"), "nifti1"},
-        {"NRRD", write_itk<itk::NrrdImageIO>(s, dir / "scan.nrrd"), "nrrd"},
-        {"MetaImage", write_itk<itk::MetaImageIO>(s, dir / "scan.mha"), "metaimage"},
-        {"DICOM series", write_dicom_series(s, dir / "dicom", identity_order(s.n[2])), "dicom-series"},
-        {"INR", write_inr(s, dir / "scan.inr"), "inr"},
+        {"NIfTI", write_nifti(s, dir / "scan.nii.gz"), "nifti1", &s},
+        {"NIfTI pair", write_nifti(s, dir / "pair.hdr"), "nifti1", &s},
+        {"Analyze 7.5", write_analyze(a, dir / "analyze.hdr"), "analyze", &a},
+        {"NRRD", write_itk(s, dir / "scan.nrrd", "nrrd"), "nrrd", &s},
+        {"MetaImage", write_itk(s, dir / "scan.mha", "metaimage"), "metaimage", &s},
+        {"MINC-2", write_itk(s, dir / "scan.mnc", "minc"), "minc", &s},
+        {"DICOM series", write_dicom_series(s, dir / "dicom", identity_order(s.n[2])), "dicom-series", &s},
+        {"DICOM file", write_dicom_file(s, dir / "scan.dcm"), "dicom", &s},
+        {"INR", write_inr(s, dir / "scan.inr"), "inr", &s},
     };
     const double iso = 600.0;
     std::vector<openvdb::Vec3d> reference;
@@ -301,9 +88,11 @@ TEST_CASE("one scan in every format: same values at the same RAS positions, same
         CHECK(vol.info.dims == std::array<int64_t, 3>{{24, 20, 16}});
         CHECK_FALSE(vol.info.oblique);
         CHECK(vol.grid->getMetadata<openvdb::StringMetadata>("world_frame")->value() == "RAS");
-        check_world_values(vol, s);
-        const auto pts = mc_points(f.path, iso);
+        check_world_values(vol, *f.scan);
+        auto pts = mc_points(f.path, iso);
         REQUIRE(pts.size() > 100);
+        if (f.scan == &a)
+            for (auto& p : pts) p += shift;
         if (reference.empty()) reference = pts;
         CHECK(pts.size() == reference.size());
         CHECK(hausdorff(pts, reference) < 1e-3);  // far within a voxel (1 mm): the same grid
@@ -331,7 +120,11 @@ TEST_CASE("DICOM series round trips: shuffled files, flipped stacking axis, resc
     CHECK(vol.info.scaleIntercept == Approx(-1024.0));
     CHECK_FALSE(vol.info.oblique);
     check_world_values(vol, s);
-    CHECK(vol.info.minValue == Approx(2.0 * 10 - 1024.0));
+    double lowest = 1e300;
+    for (int k = 0; k < s.n[2]; ++k)
+        for (int j = 0; j < s.n[1]; ++j)
+            for (int i = 0; i < s.n[0]; ++i) lowest = std::min(lowest, s.value(i, j, k));
+    CHECK(vol.info.minValue == Approx(lowest));
 
     // Oblique: rotated 20 degrees about the LPS z axis; the rotation stays in the grid's AffineMap.
     Scan r;
@@ -367,15 +160,7 @@ TEST_CASE("bad scans: one clear line each, no volume", "[scan_formats]")
 
     // Mixed series in one folder: listed with UIDs, descriptions and counts, and a way to pick one.
     const fs::path mixed = tmp_dir("mixed_series");
-    write_dicom_series(s, mixed, identity_order(s.n[2]), -1, "1.2.3.4.1", "head");
-    Scan t = s;
-    t.n[2] = 4;
-    t.originLps[0] = 100.0;
-    std::vector<int> four = identity_order(4);
-    // different file names: offset the file numbers by writing into a sub-step then moving
-    const fs::path tmpd = tmp_dir("mixed_series_second");
-    write_dicom_series(t, tmpd, four, -1, "1.2.3.4.2", "neck");
-    for (const auto& e : fs::directory_iterator(tmpd)) fs::rename(e.path(), mixed / ("B" + e.path().filename().string()));
+    write_mixed_series(s, mixed);
     msg = error_of([&] { read_scan(mixed.string()); });
     CHECK(msg.find("2 DICOM series") != std::string::npos);
     CHECK(msg.find("head") != std::string::npos);
@@ -399,41 +184,19 @@ TEST_CASE("bad scans: one clear line each, no volume", "[scan_formats]")
     CHECK(error_of([&] { read_scan(mixed.string(), wrong); }).find("no DICOM series") != std::string::npos);
 
     // A non-scalar (RGB) image.
-    using RgbImage = itk::Image<itk::RGBPixel<unsigned char>, 3>;
-    auto rgb = RgbImage::New();
-    RgbImage::SizeType size;
-    size.Fill(4);
-    rgb->SetRegions(RgbImage::RegionType(size));
-    rgb->Allocate();
-    rgb->FillBuffer(itk::RGBPixel<unsigned char>(7));
     const fs::path bad = tmp_dir("bad_files");
-    auto rw = itk::ImageFileWriter<RgbImage>::New();
-    rw->SetFileName((bad / "rgb.mha").string());
-    rw->SetImageIO(itk::MetaImageIO::New());
-    rw->SetInput(rgb);
-    rw->Update();
+    write_rgb_mha(bad / "rgb.mha");
     msg = error_of([&] { read_scan((bad / "rgb.mha").string()); });
     CHECK(msg.find("not a scalar volume") != std::string::npos);
     CHECK(msg.find('\n') == std::string::npos);
 
     // 2D data: a 2D MetaImage, a one-slice 3D NRRD, and a DICOM folder with one slice.
-    using Image2 = itk::Image<float, 2>;
-    auto flat = Image2::New();
-    Image2::SizeType s2;
-    s2.Fill(6);
-    flat->SetRegions(Image2::RegionType(s2));
-    flat->Allocate();
-    flat->FillBuffer(1.0f);
-    auto w2 = itk::ImageFileWriter<Image2>::New();
-    w2->SetFileName((bad / "flat.mha").string());
-    w2->SetImageIO(itk::MetaImageIO::New());
-    w2->SetInput(flat);
-    w2->Update();
+    write_2d_mha(bad / "flat.mha");
     msg = error_of([&] { read_scan((bad / "flat.mha").string()); });
     CHECK(msg.find("2D data") != std::string::npos);
     Scan one = s;
     one.n[2] = 1;
-    msg = error_of([&] { read_scan(write_itk<itk::NrrdImageIO>(one, bad / "one_slice.nrrd")); });
+    msg = error_of([&] { read_scan(write_itk(one, bad / "one_slice.nrrd", "nrrd")); });
     CHECK(msg.find("2D data") != std::string::npos);
     const fs::path oneDir = tmp_dir("one_slice_dicom");
     write_dicom_series(s, oneDir, {0});
@@ -482,4 +245,104 @@ TEST_CASE("Otsu threshold splits a two-class volume between its classes", "[scan
     REQUIRE_FALSE(m.warnings.empty());
     CHECK(m.warnings.front().find("[0, 1000]") != std::string::npos);
     CHECK(m.warnings.front().find("Otsu") != std::string::npos);
+}
+
+namespace {
+
+/// Everything written to file descriptor 2 (stderr: std::cerr, fprintf, ITK's output window, HDF5's and
+/// libminc's error printers alike) while `f` runs.
+std::string stderr_of(const std::function<void()>& f)
+{
+    const std::string path = temp_path("captured_stderr.txt");
+    std::fflush(stderr);
+    std::cerr.flush();
+    const int saved = dup(2);
+    const int fd = open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    REQUIRE(saved >= 0);
+    REQUIRE(fd >= 0);
+    dup2(fd, 2);
+    close(fd);
+    try {
+        f();
+    } catch (...) {
+        std::fflush(stderr);
+        dup2(saved, 2);
+        close(saved);
+        throw;
+    }
+    std::fflush(stderr);
+    std::cerr.flush();
+    dup2(saved, 2);
+    close(saved);
+    std::ifstream in(path);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+} // namespace
+
+TEST_CASE("reading scans prints nothing on stderr, good files and bad alike", "[scan_formats]")
+{
+    openvdb::initialize();
+    Scan s;
+    s.n[0] = 10; s.n[1] = 9; s.n[2] = 8;
+    const fs::path dir = tmp_dir("quiet");
+    std::vector<std::string> good = {
+        write_nifti(s, dir / "scan.nii.gz"), write_itk(s, dir / "scan.nrrd", "nrrd"),
+        write_itk(s, dir / "scan.mha", "metaimage"), write_itk(s, dir / "scan.mnc", "minc"),
+        write_dicom_series(s, dir / "dicom", identity_order(s.n[2])), write_dicom_file(s, dir / "scan.dcm"),
+        write_inr(s, dir / "scan.inr")};
+    Scan a = s;
+    for (double& o : a.originLps) o = 0.0;
+    good.push_back(write_analyze(a, dir / "analyze.hdr"));
+    std::vector<std::string> bad = {
+        write_dicom_series(s, dir / "missing_slice", identity_order(s.n[2]), /*skip=*/3),
+        (write_mixed_series(s, dir / "mixed"), (dir / "mixed").string()),
+        (write_rgb_mha(dir / "rgb.mha"), (dir / "rgb.mha").string()),
+        (write_2d_mha(dir / "flat.mha"), (dir / "flat.mha").string()),
+        write_dicom_series(s, dir / "one_slice", {0})};
+    // Garbage and truncated files under every scan name, and a truncated copy of each good file.
+    for (const char* ext : {".nrrd", ".mha", ".mnc", ".dcm", ".nii", ".hdr", ".inr"}) {
+        const fs::path g = dir / (std::string("garbage") + ext);
+        std::ofstream(g) << "not a scan at all, just text\n";
+        bad.push_back(g.string());
+    }
+    for (const std::string& f : good) {
+        if (fs::is_directory(f) || fs::path(f).extension() == ".hdr") continue;
+        const fs::path t = dir / ("truncated_" + fs::path(f).filename().string());
+        fs::copy_file(f, t);
+        fs::resize_file(t, fs::file_size(t) * 2 / 3);
+        bad.push_back(t.string());
+    }
+    // A series with one slice file cut short.
+    const fs::path cut = dir / "cut_series";
+    write_dicom_series(s, cut, identity_order(s.n[2]));
+    const fs::path victim = *fs::directory_iterator(cut);
+    fs::resize_file(victim, fs::file_size(victim) - 40);
+    bad.push_back(cut.string());
+
+    // The capture itself sees both C and C++ writes to stderr.
+    CHECK(stderr_of([] {
+              std::fprintf(stderr, "c ");
+              std::cerr << "c++";
+          }) == "c c++");
+
+    size_t read = 0, refused = 0;
+    std::vector<std::string> errors;
+    const std::string printed = stderr_of([&] {
+        for (const auto& f : good) read += read_scan(f).grid ? 1 : 0;
+        for (const auto& f : bad) {
+            const std::string e = error_of([&] { read_scan(f); });
+            refused += e.empty() ? 0 : 1;
+            errors.push_back(f + ": " + (e.empty() ? "(read without error)" : e));
+        }
+        list_dicom_series((dir / "mixed").string());
+    });
+    CHECK(read == good.size());
+    {
+        INFO("stderr: " << printed);
+        CHECK(printed.empty());
+    }
+    // The garbage and truncated files are refused (the listing says which, if one is not).
+    for (const auto& e : errors) UNSCOPED_INFO(e);
+    CHECK(refused == bad.size());
 }

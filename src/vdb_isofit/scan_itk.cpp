@@ -5,6 +5,7 @@
 #include "vdb_isofit/scan_grid.h"
 #include "vdb_isofit/scan_io.h"
 
+#include <gdcmTrace.h>
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
 #include <itkImage.h>
@@ -19,9 +20,15 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <mutex>
+#include <optional>
+#include <regex>
 #include <sstream>
+
+#include <cstdio>
+#include <unistd.h>
 
 namespace vdb_isofit {
 
@@ -29,14 +36,106 @@ namespace {
 
 using ImageF3 = itk::Image<float, 3>;
 
-/// ITK's exceptions carry file and line of ITK's sources; the user needs only the description.
-std::string itk_reason(const itk::ExceptionObject& e)
+/// Text on one line, without trailing blanks.
+std::string one_line(std::string d)
 {
-    std::string d = e.GetDescription();
-    while (!d.empty() && (d.back() == '\n' || d.back() == ' ')) d.pop_back();
     std::replace(d.begin(), d.end(), '\n', ' ');
+    std::replace(d.begin(), d.end(), '\r', ' ');
+    while (!d.empty() && d.back() == ' ') d.pop_back();
+    while (!d.empty() && d.front() == ' ') d.erase(d.begin());
     return d;
 }
+
+/// ITK's exceptions carry file and line of ITK's sources and "ITK ERROR: Class(0x55d...): "; the user
+/// needs only the description.
+std::string itk_reason(const itk::ExceptionObject& e)
+{
+    static const std::regex prefix("ITK ERROR: [A-Za-z0-9_:]+\\(0x[0-9a-fA-F]+\\): ");
+    return one_line(std::regex_replace(std::string(e.GetDescription()), prefix, ""));
+}
+
+/// The libraries under ITK print on their own: ITK's output window (itkWarningMacro, e.g. the series
+/// reader's "missing slices" warning), GDCM's gdcm::Trace (e.g. "Incomplete Pixel Data found, use file at
+/// own risk"), MetaIO on std::cerr (e.g. "M_ReadElementsData: data not read completely", after which ITK
+/// returns the partial image without an error), libminc's log (e.g. "Unable to open file"). vdb_isofit's
+/// library never prints (its caller decides), so while one ITK read runs, this turns ITK's warnings and
+/// libminc's log off and sends GDCM's and MetaIO's messages into a buffer, which the readers turn into
+/// the InputError where a message means the data are incomplete. libminc 2.4 cannot be silenced through
+/// its API (milog_set_verbosity sets the MINC-1 log level, but every message goes through the MINC-2
+/// printer, which keeps its own level, and MI_log_sys_error1 writes to stderr directly), so for a MINC
+/// read (`captureFd2`) file descriptor 2 itself goes to an unlinked temporary file for the duration.
+/// All of it is process-wide state: it is set and restored under gItkMutex, which every ITK read here
+/// holds (another thread's stderr output during a MINC read lands in that file too). Measured on Debian
+/// 12 (ITK 5.2, GDCM 3.0.21, libminc 2.4.05) before this: a truncated .mha or single-file DICOM was read
+/// without an error, with MetaIO's or GDCM's lines on stderr, and a garbage or truncated .mnc printed
+/// three libminc lines.
+class QuietLibraries
+{
+public:
+    explicit QuietLibraries(bool captureFd2)
+        : itkWarnings_(itk::Object::GetGlobalWarningDisplay()),
+          gdcmWarning_(gdcm::Trace::GetWarningFlag()),
+          gdcmError_(gdcm::Trace::GetErrorFlag()),
+          gdcmDebug_(gdcm::Trace::GetDebugFlag()),
+          gdcmWarningStream_(&gdcm::Trace::GetWarningStream()),
+          gdcmErrorStream_(&gdcm::Trace::GetErrorStream()),
+          gdcmDebugStream_(&gdcm::Trace::GetDebugStream()),
+          cerr_(std::cerr.rdbuf(buffer_.rdbuf()))
+    {
+        if (captureFd2) {
+            std::fflush(stderr);
+            fd2File_ = std::tmpfile();
+            savedFd2_ = fd2File_ ? ::dup(2) : -1;
+            if (savedFd2_ >= 0) ::dup2(::fileno(fd2File_), 2);
+        }
+        itk::Object::SetGlobalWarningDisplay(false);
+        gdcm::Trace::SetWarningStream(buffer_);
+        gdcm::Trace::SetErrorStream(buffer_);
+        gdcm::Trace::SetDebugStream(buffer_);
+        listen();
+    }
+    ~QuietLibraries()
+    {
+        if (savedFd2_ >= 0) {
+            std::fflush(stderr);
+            ::dup2(savedFd2_, 2);
+            ::close(savedFd2_);
+        }
+        if (fd2File_) std::fclose(fd2File_);
+        std::cerr.rdbuf(cerr_);
+        gdcm::Trace::SetDebugStream(*gdcmDebugStream_);
+        gdcm::Trace::SetErrorStream(*gdcmErrorStream_);
+        gdcm::Trace::SetWarningStream(*gdcmWarningStream_);
+        gdcm::Trace::SetDebug(gdcmDebug_);
+        gdcm::Trace::SetError(gdcmError_);
+        gdcm::Trace::SetWarning(gdcmWarning_);
+        itk::Object::SetGlobalWarningDisplay(itkWarnings_);
+    }
+    QuietLibraries(const QuietLibraries&) = delete;
+    QuietLibraries& operator=(const QuietLibraries&) = delete;
+
+    /// GDCM's warnings and errors on, into the buffer. Again after each itk::GDCMSeriesFileNames: GDCM's
+    /// SerieHelper under it turns the warnings off for the process in its constructor.
+    void listen()
+    {
+        gdcm::Trace::WarningOn();
+        gdcm::Trace::ErrorOn();
+        gdcm::Trace::DebugOff();
+    }
+
+    /// Everything captured so far, on one line.
+    std::string text() const { return one_line(buffer_.str()); }
+    /// true when GDCM said a file's pixel data are cut short (it pads them and reads on).
+    bool truncated_pixels() const { return buffer_.str().find("Incomplete Pixel Data") != std::string::npos; }
+
+private:
+    std::ostringstream buffer_;
+    bool itkWarnings_, gdcmWarning_, gdcmError_, gdcmDebug_;
+    std::ostream *gdcmWarningStream_, *gdcmErrorStream_, *gdcmDebugStream_;
+    std::streambuf* cerr_;
+    std::FILE* fd2File_ = nullptr;
+    int savedFd2_ = -1;
+};
 
 std::string type_name(itk::IOComponentEnum t)
 {
@@ -138,7 +237,6 @@ itk::GDCMSeriesFileNames::Pointer series_names(const std::string& dir)
     // being stacked into one wrong volume.
     names->SetUseSeriesDetails(true);
     names->SetRecursive(false);
-    names->SetGlobalWarningDisplay(false);
     names->SetDirectory(dir);
     return names;
 }
@@ -151,9 +249,10 @@ std::string describe(const DicomSeries& s)
     return out + std::to_string(s.files) + " file" + (s.files == 1 ? "" : "s") + ")";
 }
 
-/// ITK's object factories and GDCM keep global state; readers here create their IO objects directly
-/// (no factory lookup), and one DICOM directory scan runs at a time.
-std::mutex gDicomMutex;
+/// ITK's object factories, GDCM and MetaIO keep global state (and QuietLibraries changes it); readers here
+/// create their IO objects directly (no factory lookup), and one ITK read or DICOM directory scan runs at
+/// a time.
+std::mutex gItkMutex;
 
 std::vector<DicomSeries> list_series_locked(const std::string& dir, itk::GDCMSeriesFileNames& names)
 {
@@ -197,6 +296,13 @@ namespace {
 
 ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
 {
+    std::unique_lock<std::mutex> lock(gItkMutex);
+    // ITK's MINCImageIO claims files by their name (.mnc, .mnc2), and only libminc prints on fd 2 itself.
+    std::string low = path;
+    for (auto& c : low) c = char(std::tolower(static_cast<unsigned char>(c)));
+    const bool mincName = (low.size() > 4 && low.compare(low.size() - 4, 4, ".mnc") == 0) ||
+                          (low.size() > 5 && low.compare(low.size() - 5, 5, ".mnc2") == 0);
+    std::optional<QuietLibraries> quiet(std::in_place, mincName);
     // The IO classes tried, in this order; each recognises its files by content (magic, header size).
     std::vector<std::pair<std::string, itk::ImageIOBase::Pointer>> ios = {
         {"nrrd", itk::NrrdImageIO::New().GetPointer()},
@@ -257,6 +363,16 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
         throw InputError("'" + path + "' cannot be read as " + info.format + " (" + e.what() +
                          "); the file is truncated or corrupt, re-export it");
     }
+    // MetaIO prints only when a read failed, and ITK 5.2 then returns what was read; GDCM pads cut-short
+    // pixel data and warns.
+    if (format == "metaimage" && !quiet->text().empty())
+        throw InputError("'" + path + "' cannot be read as metaimage (MetaIO: " + quiet->text() +
+                         "); the file is truncated or corrupt, re-export it");
+    if (format == "dicom" && quiet->truncated_pixels())
+        throw InputError("'" + path + "' is truncated: its pixel data end early (GDCM: Incomplete Pixel Data); "
+                         "re-export the file");
+    quiet.reset();
+    lock.unlock();
     return build_scan_grid(raw_from_image(*image), info, path, options);
 }
 
@@ -270,7 +386,8 @@ ScanVolume read_itk_file(const std::string& path, const ScanReadOptions& options
 std::vector<DicomSeries> list_dicom_series(const std::string& dir)
 {
     require_dir(dir);
-    std::lock_guard<std::mutex> lock(gDicomMutex);
+    std::lock_guard<std::mutex> lock(gItkMutex);
+    QuietLibraries quiet(false);
     auto names = series_names(dir);
     return list_series_locked(dir, *names);
 }
@@ -278,7 +395,8 @@ std::vector<DicomSeries> list_dicom_series(const std::string& dir)
 ScanVolume read_dicom_series(const std::string& dir, const ScanReadOptions& options)
 {
     require_dir(dir);
-    std::lock_guard<std::mutex> lock(gDicomMutex);
+    std::unique_lock<std::mutex> lock(gItkMutex);
+    std::optional<QuietLibraries> quiet(std::in_place, false);
     auto names = series_names(dir);
     const std::vector<DicomSeries> all = list_series_locked(dir, *names);
     if (all.empty())
@@ -298,6 +416,7 @@ ScanVolume read_dicom_series(const std::string& dir, const ScanReadOptions& opti
         chosen = &all.front();
     }
     const std::vector<std::string> files = names->GetFileNames(chosen->uid);
+    quiet->listen();
     if (files.size() < 2)
         throw InputError("'" + dir + "' series " + chosen->uid + " has " + std::to_string(files.size()) +
                          " slice: 2D data, not a volume; give the folder holding all slices of the series");
@@ -344,6 +463,11 @@ ScanVolume read_dicom_series(const std::string& dir, const ScanReadOptions& opti
     }
     if (positions.size() != files.size())
         throw InputError("'" + dir + "' series " + chosen->uid + ": slice positions could not be read; re-export it");
+    if (quiet->truncated_pixels())
+        throw InputError("'" + dir + "' series " + chosen->uid + " has a truncated slice: its pixel data end early "
+                         "(GDCM: Incomplete Pixel Data); copy the series again or re-export it");
+    quiet.reset();
+    lock.unlock();
 
     // ITK stacks the slices with the spacing of the first and last positions and only warns about gaps
     // (itkWarningMacro); a missing or duplicated slice would put every slice after it at the wrong place.
