@@ -82,6 +82,8 @@ install(DIRECTORY src/vdb_isofit DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_M
 include(CMakePackageConfigHelpers)
 set(VDB_ISOFIT_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/vdb_isofit)
 install(EXPORT vdb_isofitTargets NAMESPACE vdb_isofit:: DESTINATION ${VDB_ISOFIT_CMAKE_DIR})
+# The config asks for ITK only when the installed library is static (see vdb_isofitConfig.cmake.in).
+get_target_property(VDB_ISOFIT_LIBRARY_TYPE vdb_isofit TYPE)
 configure_package_config_file(cmake/vdb_isofitConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfig.cmake INSTALL_DESTINATION ${VDB_ISOFIT_CMAKE_DIR})
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/vdb_isofitConfigVersion.cmake

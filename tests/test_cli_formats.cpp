@@ -2,8 +2,8 @@
 // physical volume written as NIfTI, NRRD, MetaImage, MINC-2, Analyze 7.5, a DICOM series (shuffled file
 // order, a flipped axis, rescale slope/intercept), one DICOM file, INR, and a .vdb made by
 // vdb_isofit_convert, must give the same fitted mesh at the same place (RAS) within a voxel; and every bad
-// scan of the issue (a missing slice, mixed series, a non-scalar image, 2D data) is one clear stderr line,
-// exit 1 and no output file.
+// scan of the issue (a missing slice, mixed series, a non-scalar image, 2D data, and cut-short files) is one
+// clear stderr line, exit 1 and no output file.
 #include "cli_run.h"
 #include "helpers.h"
 #include "scan_fixtures.h"
@@ -34,6 +34,13 @@ openvdb::BBoxd box_of(const std::vector<openvdb::Vec3d>& pts)
     openvdb::BBoxd b;
     for (const auto& p : pts) b.expand(p);
     return b;
+}
+
+/// `path` with its last `bytes` bytes cut off.
+std::string cut(const std::string& path, uintmax_t bytes)
+{
+    fs::resize_file(path, fs::file_size(path) - bytes);
+    return path;
 }
 
 } // namespace
@@ -132,6 +139,9 @@ TEST_CASE("CLI: every bad scan gives one stderr line, exit 1 and no output file"
         {"2D image", (write_2d_mha(dir / "flat.mha"), (dir / "flat.mha").string()), "2D data"},
         {"one-slice NRRD", write_itk(one, dir / "one_slice.nrrd", "nrrd"), "2D data"},
         {"one-slice DICOM folder", write_dicom_series(s, dir / "one_slice", {0}), "2D data"},
+        // Cut short: ITK 5.2 read both without an error before scan_itk.cpp listened to MetaIO and GDCM.
+        {"truncated MetaImage", cut(write_itk(s, dir / "cut.mha", "metaimage"), 100), "truncated"},
+        {"truncated DICOM file", cut(write_dicom_file(s, dir / "cut.dcm"), 100), "truncated"},
     };
     const std::string mesh = (dir / "out.ply").string(), pyramid = (dir / "out.vdb").string();
     for (const Case& c : cases) {
