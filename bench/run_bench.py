@@ -12,7 +12,7 @@ more scans, six volumes made from meshes with `vdb_isofit_synth mesh`, every vox
 
 For every case it
   1. makes the input .vdb: synthetic volumes with tools/vdb_isofit_synth, real scans fetched from Debian
-     packages by bench/fetch_data.sh and converted with tools/vdb_isofit_convert (cached in OUT/inputs);
+     packages by bench/fetch_data.sh (into BENCH_DATA_DIR, default bench/data) and converted with tools/vdb_isofit_convert (cached in OUT/inputs);
   2. runs each tool as a separate whole process under GNU time (`/usr/bin/time -v`: wall seconds, peak RSS):
      - vdb_isofit with default settings, and with --threads 1 and --threads 2 (scaling; outputs compared
        byte for byte: the same mesh for any thread count);
@@ -334,7 +334,8 @@ class Bench:
             info["iso"] = case["iso"]
             info["iso_rule"] = "fixed by the case (material 1000, air 0)"
             return info
-        data_dir = os.path.join(HERE, "data")
+        # the folder fetch_data.sh fills: BENCH_DATA_DIR, as there, else bench/data
+        data_dir = os.environ.get("BENCH_DATA_DIR") or os.path.join(HERE, "data")
         scan = os.path.join(data_dir, case["scan"] if "scan" in case else case["mesh"][0])
         if not os.path.exists(scan):
             if self.args.no_fetch:
