@@ -78,9 +78,8 @@ CASES = [
     {"name": "macaque", "scan": "inia19-t1-brain.nii.gz", "iso": None, "volume": "168x206x128", "scaling": False,
      "source": "MRI T1, INIA19 rhesus macaque brain, voxel 0.5 mm (Debian mricron-data)"},
     {"name": "aniso_head", "scan": "aniso_vox.nii.gz", "iso": "otsu", "volume": "58x58x24", "scaling": False,
-     "convert": ["--allow-oblique"],
-     "source": "MRI head, anisotropic 4 x 4 x 5 mm voxels, noisy background (Debian python3-dipy; oblique "
-               "rotation dropped)"},
+     "source": "MRI head, anisotropic 4 x 4 x 5 mm voxels, noisy background (Debian python3-dipy; its sform "
+               "kept in the grid's transform)"},
     {"name": "liver", "scan": "liver.inr.gz", "iso": 191.0, "volume": "438x353x165", "scaling": False,
      "iso_rule": "midway between the labels 127 (vessels) and 255 (liver): the liver without its vessels",
      "source": "CT label map (0 air, 127 vessels, 255 liver), voxels 0.617 x 0.617 x 1.333 (Debian libcgal-demo)"},
