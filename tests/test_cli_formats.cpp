@@ -8,6 +8,7 @@
 #include "helpers.h"
 #include "scan_fixtures.h"
 #include "vdb_isofit/mesh_io.h"
+#include "vdb_isofit/scan_io.h"
 
 #include <catch2/catch.hpp>
 
@@ -161,5 +162,19 @@ TEST_CASE("CLI: every bad scan gives one stderr line, exit 1 and no output file"
             leftovers += f.path().filename().string().rfind("out.", 0) == 0 ||
                          f.path().filename().string().find(".tmp") != std::string::npos;
         CHECK(leftovers == 0);
+    }
+    // The way out the mixed-series line names: --series UID reads the one series (the 8x8 scan is all ball,
+    // 998..1166: an iso inside that range).
+    const std::vector<DicomSeries> listed = list_dicom_series((dir / "mixed").string());
+    REQUIRE(listed.size() == 2);
+    for (const DicomSeries& one : listed) {
+        INFO(one.uid);
+        const CliResult r = run_cli(q((dir / "mixed").string()) + " --series " + q(one.uid) + " --iso 1100 -o " +
+                                    q(mesh) + " --quiet");
+        INFO(r.err);
+        CHECK(r.status == 0);
+        CHECK(r.err.empty());
+        CHECK(fs::exists(mesh));
+        fs::remove(mesh);
     }
 }

@@ -110,7 +110,11 @@ bool is_scan_path(const std::string& path);
 /// Throws InputError (one line: what is wrong and how to fix it) for a missing or unreadable path, a file
 /// no reader recognises, a non-scalar (RGB, vector, complex) image, 2D data (one slice), truncated data,
 /// NaN values, a folder without DICOM files or with several series (the message lists them and says
-/// --series UID), a series with a missing slice, duplicated or unevenly spaced slices.
+/// --series UID), a series with a missing slice, duplicated or unevenly spaced slices, a truncated slice.
+/// Prints nothing: what ITK, GDCM, MetaIO and libminc would print while reading is caught (scan_itk.cpp),
+/// and a message that means cut-short data becomes the InputError. Thread-safe: ITK reads run one at a
+/// time (during a MINC read file descriptor 2 points to a temporary file, since libminc writes to it
+/// directly).
 ScanVolume read_scan(const std::string& path, const ScanReadOptions& options = {});
 
 /// The DICOM series in a folder (GDCM's grouping by series UID and image geometry), sorted by UID.
