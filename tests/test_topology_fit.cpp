@@ -14,6 +14,7 @@
 #include <tbb/global_control.h>
 
 #include <cmath>
+#include <limits>
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
@@ -71,7 +72,7 @@ MeshTopology mc_topology(const Volume& vol)
     return mesh_topology(extract_base_mesh(*vol.phi));
 }
 
-void check_case(const TestShape& shape, double h, bool fog)
+void check_case(const TestShape& shape, double h, bool fog, size_t maxFolds)
 {
     auto grid = fog ? make_fog_grid(shape, h) : make_level_set_grid(shape, h);
     const Volume vol = make_volume(grid);
@@ -84,11 +85,17 @@ void check_case(const TestShape& shape, double h, bool fog)
                     << " triangles, base " << st.baseTriangles << ", path " << st.path << " (" << st.pathReason
                     << "), max error " << st.error.maxVoxels << " voxels, mean " << st.error.meanVoxels);
     CHECK(st.path == "topology");
-    // closed, manifold, oriented (folds are not asserted: measured, see docs/TOPOLOGY_PATH.md)
+    // closed, manifold, oriented
     const ValidationReport rep = validate(m, ValidateOptions{0.0, 180.0, false});
     INFO(rep.message);
     CHECK(rep.ok());
     CHECK(enclosed_volume(m) > 0.0);
+    // folded edges (dihedral above 170 deg): none on the shapes where the base map's full-edge collapses
+    // removed them all (measured: two spheres 0 at every voxel size, the torus 0 at 0.005 and 1 but 12 at
+    // 3.7, the perforated shell 31-43; with half-edge collapses only 0, 2-8 and 45-71)
+    const ValidationReport geo = validate(m);
+    INFO(geo.foldedEdges << " folded edges");
+    CHECK(geo.foldedEdges <= maxFolds);
     // exactly the topology of full-resolution marching cubes (and of the analytic shape)
     const MeshTopology mc = mc_topology(vol);
     const MeshTopology topo = mesh_topology(m);
@@ -100,8 +107,8 @@ void check_case(const TestShape& shape, double h, bool fog)
     CHECK(st.baseTriangles * 8 < st.baseTrianglesRaw);
     CHECK(st.maxRefinementLevel >= 1);
     // error against S^0 (face samples) and against the analytic surface (vertices): the bounds are what
-    // this first version measures on these small shapes (max 1.8-2.2 voxels, mean <= 0.16), not the
-    // issue's targets (max 1 voxel), which it misses here (docs/TOPOLOGY_PATH.md)
+    // is measured on these small shapes (max 0.11-2.5 voxels: above 1 on the perforated shell and the
+    // torus at 3.7; mean <= 0.12), not the issue's targets (max 1 voxel) (docs/TOPOLOGY_PATH.md)
     CHECK(st.error.maxVoxels <= 3.0);
     CHECK(st.error.meanVoxels <= 0.25);
     double analytic = 0.0;
@@ -113,17 +120,17 @@ void check_case(const TestShape& shape, double h, bool fog)
 
 TEST_CASE("topology path: thin-hole torus keeps its handle", "[topology_fit]")
 {
-    for (double h : {0.005, 1.0, 3.7}) check_case(thin_hole_torus(h, 3.0), h, h != 1.0);
+    for (double h : {0.005, 1.0, 3.7}) check_case(thin_hole_torus(h, 3.0), h, h != 1.0, h == 3.7 ? 20 : 0);
 }
 
 TEST_CASE("topology path: two spheres 2 voxels apart stay two", "[topology_fit]")
 {
-    for (double h : {0.005, 1.0, 3.7}) check_case(two_spheres(h, 2.0), h, h == 1.0);
+    for (double h : {0.005, 1.0, 3.7}) check_case(two_spheres(h, 2.0), h, h == 1.0, 0);
 }
 
 TEST_CASE("topology path: perforated thin-walled shell keeps its genus", "[topology_fit]")
 {
-    for (double h : {0.005, 1.0, 3.7}) check_case(perforated_shell(h), h, h != 3.7);
+    for (double h : {0.005, 1.0, 3.7}) check_case(perforated_shell(h), h, h != 3.7, 60);
 }
 
 TEST_CASE("topology path: auto takes it where the paper path cannot keep the shape", "[topology_fit]")
@@ -184,6 +191,16 @@ TEST_CASE("base map: every fine vertex over a base triangle that faces its way, 
             CHECK(std::abs(w[0] + w[1] + w[2] - 1.0) < 1e-9);
         }
         for (size_t T = 0; T < map.base.triangleCount(); ++T) CHECK(map.patchOffset[T + 1] > map.patchOffset[T]);
+        // every base vertex lies on the fine mesh (full-edge collapses and smoothing move base vertices to
+        // fine-surface points, never off it)
+        double off = 0.0;
+        for (const Vec3& p : map.base.points) {
+            double d = std::numeric_limits<double>::infinity();
+            for (const Tri& t : fine.triangles)
+                d = std::min(d, (closest_point_on_triangle(p, fine.points[t[0]], fine.points[t[1]], fine.points[t[2]]) - p).length());
+            off = std::max(off, d);
+        }
+        CHECK(off <= 1e-9 * h);
         // a point on a base triangle maps to a point of its patch within the error bound
         for (size_t T = 0; T < map.base.triangleCount(); T += 7) {
             const Tri& t = map.base.triangles[T];

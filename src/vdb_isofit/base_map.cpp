@@ -1,5 +1,5 @@
 /// @file base_map.cpp
-/// Half-edge-collapse simplification with a closest-point map of the fine vertices over the base triangles
+/// Edge-collapse simplification with a closest-point map of the fine vertices over the base triangles
 /// (base_map.h). Flat arrays and per-vertex triangle lists: the edit is local, the checks are done before it
 /// (nothing is rolled back), so a collapse costs its fan plus the fine vertices assigned to it.
 
@@ -118,6 +118,14 @@ public:
             if (l > 0) n /= l;
         }
         aliveTris = nt;
+        fineC.resize(nt);
+        fineR.resize(nt);
+        for (size_t t = 0; t < nt; ++t) {
+            const Tri& c = T[t];
+            fineC[t] = (P[c[0]] + P[c[1]] + P[c[2]]) / 3.0;
+            fineR[t] = std::sqrt(std::max({(P[c[0]] - fineC[t]).lengthSqr(), (P[c[1]] - fineC[t]).lengthSqr(),
+                                           (P[c[2]] - fineC[t]).lengthSqr()}));
+        }
         const double h = o.voxelSize;
         maxEdge2 = (o.maxEdgeVoxels * h) * (o.maxEdgeVoxels * h);
         maxErr2 = (o.maxErrorVoxels * h) * (o.maxErrorVoxels * h);
@@ -151,8 +159,43 @@ public:
         return false;
     }
 
-    /// Try the half-edge collapse u -> v (u removed). All checks before the edit.
-    bool collapse(int u, int v)
+    /// A point of the fine surface near x (a point on edge (u, v)): the nearest on the fine triangles around
+    /// the fine vertex nearest to x among u, v and those over the edge's two triangles.
+    Vec3 fineNear(int u, int v, const Vec3& x)
+    {
+        cand.clear();
+        cand.push_back(u);
+        cand.push_back(v);
+        for (int t : vt[u]) {
+            const Tri& c = T[t];
+            if (c[0] == v || c[1] == v || c[2] == v) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        }
+        // the fine vertex nearest to x, then the nearest point on the fine triangles of its 2-ring (the fine
+        // mesh is a marching-cubes mesh, near x on the scale of a voxel)
+        int nearest = cand[0];
+        double bestV = std::numeric_limits<double>::infinity();
+        for (int f : cand) {
+            const double d = (P0[f] - x).lengthSqr();
+            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
+        }
+        double best = std::numeric_limits<double>::infinity();
+        Vec3 q = x;
+        for (int ft0 : fineVT[nearest])
+            for (int f : fineTris[ft0])
+                for (int ft : fineVT[f]) {
+                    const double lower = (x - fineC[ft]).length() - fineR[ft]; // bounding sphere: skip far ones
+                    if (lower > 0 && lower * lower >= best) continue;
+                    const Tri& ct = fineTris[ft];
+                    const Vec3 y = closest_point_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
+                    const double dd = (y - x).lengthSqr();
+                    if (dd < best) { best = dd; q = y; }
+                }
+        return q;
+    }
+
+    /// Try the collapse of edge (u, v) into v (u removed), v moved to *x when x is given (a full-edge
+    /// collapse), else kept where it is (a half-edge collapse). All checks before the edit.
+    bool collapse(int u, int v, const Vec3* x = nullptr)
     {
         // the two triangles of the edge and their opposite vertices
         int shared = 0;
@@ -177,55 +220,92 @@ public:
             ++stats.rejectedLink;
             return false;
         }
-        // the triangles that keep living with u replaced by v
+        const Vec3 pv = x ? *x : P[v];
+        // the triangles that keep living, u replaced by v, with v at pv
         mod.clear();
         modTri.clear();
         modN.clear();
-        for (int t : vt[u]) {
-            const Tri& c = T[t];
-            if (c[0] == v || c[1] == v || c[2] == v) continue;
-            Tri n = c;
-            for (int& x : n)
-                if (x == u) x = v;
-            const Vec3 nn = (P[n[1]] - P[n[0]]).cross(P[n[2]] - P[n[0]]);
-            const Vec3 no = normal(t);
-            const double ln = nn.length(), lo = no.length();
-            bool ok = ln * ln > minArea2 && nn.dot(no) > cosTurn * ln * lo;
-            if (ok) {
-                const double cNew = min_angle_cos_max(P[n[0]], P[n[1]], P[n[2]]);
-                const double cOld = min_angle_cos_max(P[c[0]], P[c[1]], P[c[2]]);
-                ok = cNew <= std::max(cosMinAngle, cOld) + 1e-12;
+        for (int w : {u, v}) {
+            if (w == v && !x) break; // v's own triangles do not change in a half-edge collapse
+            for (int t : vt[w]) {
+                const Tri& c = T[t];
+                const bool hasU = c[0] == u || c[1] == u || c[2] == u, hasV = c[0] == v || c[1] == v || c[2] == v;
+                if (hasU && hasV) continue;
+                if (w == v && hasU) continue;
+                Tri n = c;
+                for (int& y : n)
+                    if (y == u) y = v;
+                auto pos = [&](int y) -> const Vec3& { return y == v ? pv : P[y]; };
+                const Vec3 nn = (pos(n[1]) - pos(n[0])).cross(pos(n[2]) - pos(n[0]));
+                const Vec3 no = normal(t);
+                const double ln = nn.length(), lo = no.length();
+                bool ok = ln * ln > minArea2 && nn.dot(no) > cosTurn * ln * lo;
+                if (ok) {
+                    const double cNew = min_angle_cos_max(pos(n[0]), pos(n[1]), pos(n[2]));
+                    const double cOld = min_angle_cos_max(P[c[0]], P[c[1]], P[c[2]]);
+                    ok = cNew <= std::max(cosMinAngle, cOld) + 1e-12;
+                }
+                if (ok)
+                    for (int i = 0; i < 3; ++i)
+                        if (n[i] == v)
+                            ok = ok && (pos(n[(i + 1) % 3]) - pv).lengthSqr() <= maxEdge2 &&
+                                 (pos(n[(i + 2) % 3]) - pv).lengthSqr() <= maxEdge2;
+                if (!ok) {
+                    ++stats.rejectedShape;
+                    return false;
+                }
+                mod.push_back(t);
+                modTri.push_back(n);
+                modN.push_back(ln > 0 ? nn / ln : nn);
             }
-            if (ok)
-                for (int i = 0; i < 3; ++i)
-                    if (n[i] == v)
-                        ok = ok && (P[n[(i + 1) % 3]] - P[v]).lengthSqr() <= maxEdge2 &&
-                             (P[n[(i + 2) % 3]] - P[v]).lengthSqr() <= maxEdge2;
-            if (!ok) {
-                ++stats.rejectedShape;
-                return false;
-            }
-            mod.push_back(t);
-            modTri.push_back(n);
-            modN.push_back(ln > 0 ? nn / ln : nn);
         }
-        // the map: u and every fine vertex over u's fan go to the nearest new triangle that faces their way
+        // the map: u (and v when it moves) and every fine vertex over the changed fans go to the nearest new
+        // triangle that faces their way
+        // (a base vertex's own fine vertex is in no list until its base vertex moves or goes: fineFace < 0)
         cand.clear();
-        cand.push_back(u);
-        for (int t : vt[u]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        if (fineFace[u] < 0) cand.push_back(u);
+        if (x && fineFace[v] < 0) cand.push_back(v);
+        for (int w : {u, v}) {
+            if (w == v && !x) break;
+            for (int t : vt[w]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        }
         assign.resize(cand.size());
+        // bounding spheres of the new triangles: most are too far from a fine vertex to be its nearest, and
+        // the sphere test skips their closest-point computation
+        modC.resize(mod.size());
+        modR.resize(mod.size());
+        for (size_t k = 0; k < mod.size(); ++k) {
+            const Tri& n = modTri[k];
+            const Vec3& a = n[0] == v ? pv : P[n[0]];
+            const Vec3& b = n[1] == v ? pv : P[n[1]];
+            const Vec3& c = n[2] == v ? pv : P[n[2]];
+            modC[k] = (a + b + c) / 3.0;
+            modR[k] = std::sqrt(std::max({(a - modC[k]).lengthSqr(), (b - modC[k]).lengthSqr(), (c - modC[k]).lengthSqr()}));
+        }
         double farthest = 0.0;
         for (size_t i = 0; i < cand.size(); ++i) {
-            const int x = cand[i];
+            const int y = cand[i];
             double best = std::numeric_limits<double>::infinity();
             int bestK = -1;
-            for (size_t k = 0; k < mod.size(); ++k) {
-                if (fineN[x].dot(modN[k]) < cosNormal) continue;
+            // the new form of the vertex's old triangle first: it is usually the nearest, and then the sphere
+            // test skips most of the others (ties go to the lowest k, as in a plain scan)
+            int first = -1;
+            for (size_t k = 0; k < mod.size() && first < 0; ++k)
+                if (mod[k] == fineFace[y]) first = int(k);
+            for (int j = first < 0 ? 0 : -1; j < int(mod.size()); ++j) {
+                const int k = j < 0 ? first : j;
+                if (j >= 0 && k == first) continue;
+                if (fineN[y].dot(modN[k]) < cosNormal) continue;
+                const double lower = (P0[y] - modC[k]).length() - modR[k];
+                if (lower > 0 && lower * lower > std::min(best, maxErr2 * (1 + 1e-9))) continue;
                 const Tri& n = modTri[k];
-                const double d = (closest_point_on_triangle(P0[x], P[n[0]], P[n[1]], P[n[2]]) - P0[x]).lengthSqr();
-                if (d < best) {
+                const Vec3& a = n[0] == v ? pv : P[n[0]];
+                const Vec3& b = n[1] == v ? pv : P[n[1]];
+                const Vec3& c = n[2] == v ? pv : P[n[2]];
+                const double d = (closest_point_on_triangle(P0[y], a, b, c) - P0[y]).lengthSqr();
+                if (d < best || (d == best && k < bestK)) {
                     best = d;
-                    bestK = int(k);
+                    bestK = k;
                 }
             }
             if (bestK < 0 || best > maxErr2) {
@@ -237,22 +317,27 @@ public:
         }
         maxAssigned2 = std::max(maxAssigned2, farthest);
         // apply
+        for (int w : {u, v}) {
+            if (w == v && !x) break;
+            for (int t : vt[w]) faceVerts[t].clear();
+        }
         for (int t : vt[u]) {
-            faceVerts[t].clear();
             const Tri& c = T[t];
             if (c[0] == v || c[1] == v || c[2] == v) {
                 triAlive[t] = 0;
                 --aliveTris;
-                for (int x : c)
-                    if (x != u) vt[x].erase(std::find(vt[x].begin(), vt[x].end(), t));
+                for (int y : c)
+                    if (y != u) vt[y].erase(std::find(vt[y].begin(), vt[y].end(), t));
             }
         }
         for (size_t k = 0; k < mod.size(); ++k) {
+            if (T[mod[k]] == modTri[k]) continue; // one of v's own triangles: already in vt[v]
             T[mod[k]] = modTri[k];
             vt[v].push_back(mod[k]);
         }
         vt[u].clear();
         vertAlive[u] = 0;
+        P[v] = pv;
         for (size_t i = 0; i < cand.size(); ++i) {
             faceVerts[assign[i]].push_back(cand[i]);
             fineFace[cand[i]] = assign[i];
@@ -346,7 +431,7 @@ public:
         const Vec3 x = P[v] + d * damping;
         // the fine surface under the fan: fine triangles of v and of the fine vertices over its triangles
         cand.clear();
-        cand.push_back(v);
+        if (fineFace[v] < 0) cand.push_back(v); // else it is in a list already (moved before)
         for (int t : vt[v]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
         double best = std::numeric_limits<double>::infinity();
         Vec3 q = x;
@@ -419,8 +504,17 @@ public:
                 q.pop();
                 if (!vertAlive[a] || !vertAlive[b] || !hasEdge(a, b)) continue;
                 int kept = -1;
-                if (collapse(b, a)) kept = a;
-                else if (collapse(a, b)) kept = b;
+                const size_t link0 = stats.rejectedLink;
+                if (opt.fullEdgeCollapses) {
+                    // the midpoint keeps both fans' shapes better than either end; on the fine surface so the
+                    // base vertex stays on it
+                    const Vec3 x = fineNear(a, b, (P[a] + P[b]) * 0.5);
+                    if (collapse(b, a, &x)) kept = a;
+                }
+                // the link condition and the valence bound are the same for all three collapses of the edge
+                const auto linkRefused = [&] { return stats.rejectedLink != link0; };
+                if (kept < 0 && !linkRefused() && collapse(b, a)) kept = a;
+                if (kept < 0 && !linkRefused() && collapse(a, b)) kept = b;
                 if (kept < 0) continue;
                 neighbours(kept, nv);
                 for (int w : nv) q.emplace((P[kept] - P[w]).lengthSqr(), std::min(kept, w), std::max(kept, w));
@@ -456,6 +550,8 @@ public:
     std::vector<std::vector<int>> vt, faceVerts;
     std::vector<int> fineFace;
     std::vector<Vec3> fineN;
+    std::vector<Vec3> fineC;     ///< bounding sphere of each fine triangle: centre ...
+    std::vector<double> fineR;   ///< ... and radius
     size_t aliveTris = 0;
     double maxAssigned2 = 0.0;
 
@@ -465,7 +561,8 @@ private:
     double maxEdge2 = 0, maxErr2 = 0, cosNormal = 0, cosTurn = 0, cosMinAngle = 0, minArea2 = 0;
     std::vector<int> nu, nv, common, mod, cand, assign;
     std::vector<Tri> modTri;
-    std::vector<Vec3> modN;
+    std::vector<Vec3> modN, modC;
+    std::vector<double> modR;
 };
 
 } // namespace

@@ -4,8 +4,9 @@
 /// manner of MAPS (Lee, Sweldens, Schroeder, Cowsar, Dobkin 1998: "MAPS: Multiresolution Adaptive
 /// Parameterization of Surfaces"), for a fit that must keep the fine surface's topology (topology_fit.h).
 ///
-/// The fine mesh (the level-0 marching-cubes surface) is simplified by half-edge collapses u -> v (v keeps
-/// its position, a fine vertex). A collapse is refused when it breaks the link
+/// The fine mesh (the level-0 marching-cubes surface) is simplified by full-edge collapses: (u, v) becomes
+/// one vertex at the fine-surface point nearest to the edge's midpoint; when that is refused, by the
+/// half-edge collapses u -> v and v -> u (the kept vertex keeps its position). A collapse is refused when it breaks the link
 /// condition (the two endpoints share exactly the two opposite vertices, so the components and the genus are
 /// kept exactly), would turn or fold a triangle, or would leave a fine vertex of the touched region with no
 /// new triangle near it: every fine vertex is assigned to one base triangle, the one of the new fan whose
@@ -45,8 +46,11 @@ struct BaseMapOptions
     double maxErrorVoxels = 1.5;          ///< every fine vertex within this of its base triangle, voxels; > 0
     double maxNormalDeviationDegrees = 75.0; ///< fine vertex normal within this of its base triangle's (0..180)
     double maxTurnDegrees = 50.0;         ///< a collapse turns no triangle's normal by more (0..180)
-    double minAngleDegrees = 12.0;        ///< new triangles keep a smallest angle >= min(this, the worst they
+    double minAngleDegrees = 20.0;        ///< new triangles keep a smallest angle >= min(this, the worst they
                                           ///< replace) (0..60)
+    /// try the full-edge collapse to the fine point nearest the edge midpoint before the two half-edge
+    /// collapses (better-shaped base, fewer folds in the output: docs/TOPOLOGY_PATH.md); false = half-edge only
+    bool fullEdgeCollapses = true;
     int maxValence = 10;                  ///< the kept vertex has at most this many neighbours (>= 4)
     int passes = 3;                       ///< sweeps over all edges (a refused edge is retried next sweep), >= 1
     int flipRounds = 3;                   ///< valence-improving edge flips of the base after collapsing, >= 0
@@ -71,7 +75,8 @@ struct BaseMap
 {
     Mesh fine;                             ///< the fine surface (as given)
     Mesh base;                             ///< closed, manifold, oriented; vertices on the fine mesh
-    std::vector<int> baseVertexFine;       ///< fine vertex index of each base vertex
+    std::vector<int> baseVertexFine;       ///< the fine vertex each base vertex stems from (a base vertex moved
+                                           ///< by a full-edge collapse or smoothing is elsewhere on the fine mesh)
     std::vector<int> fineFace;             ///< base triangle of each fine vertex (for a base vertex not moved by
                                            ///< smoothing, the first of its fan)
     std::vector<std::array<double, 3>> fineBary; ///< barycentric coordinates of the fine vertex's closest
