@@ -9,14 +9,13 @@
 #include "vdb_isofit/pyramid.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/mc_topology.h"
 #include "vdb_isofit/volume.h"
 
 #include <openvdb/tools/Prune.h>
-#include <openvdb/tools/VolumeToMesh.h>
 #include <openvdb/tree/LeafManager.h>
 
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
 #include <tbb/tick_count.h>
 
 #include <algorithm>
@@ -33,24 +32,6 @@ using LeafT = TreeT::LeafNodeType;
 static_assert(LeafT::DIM == 8, "the pull step assumes 8^3 leaves");
 
 openvdb::Coord half(const openvdb::Coord& c) { return openvdb::Coord(c.x() / 2, c.y() / 2, c.z() / 2); }
-
-/// Union-find with path halving.
-struct DisjointSets
-{
-    std::vector<int> parent;
-    explicit DisjointSets(size_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0); }
-    int find(int a)
-    {
-        while (parent[a] != a) a = parent[a] = parent[parent[a]];
-        return a;
-    }
-    void unite(int a, int b)
-    {
-        a = find(a);
-        b = find(b);
-        if (a != b) parent[std::max(a, b)] = std::min(a, b);
-    }
-};
 
 } // namespace
 
@@ -142,88 +123,35 @@ SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const Pyram
 {
     (void)h0;
     // As OpenVDB's mesher sees the input (ambiguous cells resolved on the density's side for fog inputs):
-    // the guard compares against the topology a user's marching cubes gives.
-    IsoPolygons mc = marching_cubes_in_place(phi, 0.0);
-    const std::vector<openvdb::Vec3s>& points = mc.points;
-    const std::vector<openvdb::Vec3I>& tris = mc.triangles;
-    const std::vector<openvdb::Vec4I>& quads = mc.quads;
+    // the guard compares against the topology a user's marching cubes gives. Counted from the cells
+    // (mc_topology.h), not meshed: the same V, E, F per component as the polygon mesh.
+    McSurface mc;
+    with_marching_cubes_input(phi, 0.0, [&](const openvdb::FloatGrid& g, double iso) { mc = count_mc_surface(g, iso); });
     SurfaceTopology topo;
-    topo.triangles = tris.size() + 2 * quads.size();
-    if (topo.triangles == 0) return topo;
+    topo.triangles = 2 * mc.quads;
+    if (mc.components.empty()) return topo;
 
-    // Euler characteristic of the polygon mesh as it is (quads are faces: fewer edges to sort than
-    // after splitting, same V - E + F). Edge keys sorted in parallel; union-find over the polygons.
-    DisjointSets sets(points.size());
-    std::vector<uint64_t> edges;
-    edges.reserve(3 * tris.size() + 4 * quads.size());
-    auto add_poly = [&](const unsigned* v, int n) {
-        for (int k = 0; k < n; ++k) {
-            const unsigned a = v[k], b = v[(k + 1) % n];
-            sets.unite(int(a), int(b));
-            edges.push_back((uint64_t(std::min(a, b)) << 32) | std::max(a, b));
-        }
-    };
-    for (const auto& t : tris) add_poly(t.asPointer(), 3);
-    for (const auto& q : quads) add_poly(q.asPointer(), 4);
-    tbb::parallel_sort(edges.begin(), edges.end());
-    edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
-
-    // Per component: V, E, F, area and bounds. volumeToMesh returns points in phi's WORLD space (it applies
-    // the grid's transform), so the boxes are world boxes as they are and the areas world areas; the speck
-    // threshold converts them to voxels^2 of this level (voxels are cubic downstream, volume.h).
-    std::vector<int> compOf(points.size(), -1);
-    std::vector<int> V, E, F;
-    std::vector<double> area;
-    std::vector<openvdb::BBoxd> box;
-    std::vector<char> used(points.size(), 0);
-    for (const auto& t : tris)
-        for (int k = 0; k < 3; ++k) used[t[k]] = 1;
-    for (const auto& q : quads)
-        for (int k = 0; k < 4; ++k) used[q[k]] = 1;
-    for (size_t v = 0; v < points.size(); ++v) {
-        if (!used[v]) continue;
-        const int r = sets.find(int(v));
-        if (compOf[r] < 0) {
-            compOf[r] = int(V.size());
-            V.push_back(0);
-            E.push_back(0);
-            F.push_back(0);
-            area.push_back(0.0);
-            box.emplace_back();
-        }
-        const int c = compOf[r];
-        ++V[c];
-        box[c].expand(openvdb::Vec3d(points[v]));
-    }
-    for (uint64_t e : edges) ++E[compOf[sets.find(int(e >> 32))]];
-    auto tri_area = [&](unsigned a, unsigned b, unsigned d) {
-        const openvdb::Vec3d pa(points[a]), pb(points[b]), pd(points[d]);
-        return 0.5 * (pb - pa).cross(pd - pa).length();
-    };
-    for (const auto& t : tris) {
-        const int c = compOf[sets.find(int(t[0]))];
-        ++F[c];
-        area[c] += tri_area(t[0], t[1], t[2]);
-    }
-    for (const auto& q : quads) {
-        const int c = compOf[sets.find(int(q[0]))];
-        ++F[c];
-        area[c] += tri_area(q[0], q[1], q[2]) + tri_area(q[0], q[2], q[3]);
-    }
+    // Areas come in voxels^2 of this level (index units: phi's voxels are cubic, volume.h), so the speck
+    // threshold compares them as they are; bounds come in index space and are mapped to world once below.
     // Significant = at least speckAreaFraction of the whole surface (the benchmark's 0.1% rule) and at
     // least speckMinArea voxels^2 of this level; the largest component always counts.
-    const double h = phi.voxelSize()[0];
-    const double maxArea = *std::max_element(area.begin(), area.end());
-    const double totalArea = std::accumulate(area.begin(), area.end(), 0.0);
-    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea * h * h);
-    for (size_t c = 0; c < V.size(); ++c) {
-        if (area[c] < minArea && area[c] < maxArea) {
+    double maxArea = 0.0, totalArea = 0.0;
+    for (const McComponent& c : mc.components) {
+        maxArea = std::max(maxArea, c.area);
+        totalArea += c.area;
+    }
+    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea);
+    for (const McComponent& c : mc.components) {
+        if (c.area < minArea && c.area < maxArea) {
             ++topo.specks;
             continue;
         }
         ++topo.components;
-        topo.eulerCharacteristic += V[c] - E[c] + F[c];
-        topo.bounds.expand(box[c]);  // already world (see above): no second indexToWorld
+        topo.eulerCharacteristic += int(c.euler());
+        const openvdb::BBoxd& b = c.bounds;
+        for (int k = 0; k < 8; ++k)
+            topo.bounds.expand(phi.transform().indexToWorld(openvdb::Vec3d(
+                (k & 1) ? b.max()[0] : b.min()[0], (k & 2) ? b.max()[1] : b.min()[1], (k & 4) ? b.max()[2] : b.min()[2])));
     }
     return topo;
 }

@@ -35,7 +35,8 @@
 /// ExtractOptions::coarsenGuardedBase in fit.h for what such a run can do); CT skull (anisotropic voxels
 /// in index space, volume.h) level 0 2/0 (genus 2), level 1 2/0, level 2 3/4: two levels.
 /// Cost: one pass O(active voxels of f^0) for the pyramid (each level costs 1/8 of the previous); the
-/// automatic rule adds one volumeToMesh per level, level 0's being the largest (O(surface voxels)).
+/// automatic rule adds, per level, OpenVDB's cell marking (O(active voxels)) and a count over the surface
+/// cells (mc_topology.h: the marching-cubes surface's V, E, F per component without building the mesh).
 
 #include <openvdb/openvdb.h>
 
@@ -93,10 +94,12 @@ openvdb::FloatGrid::Ptr max_dilate(const openvdb::FloatGrid& fine);
 /// The transform of level l for a level-0 transform (centred alignment, see above).
 openvdb::math::Transform::Ptr level_transform(const openvdb::math::Transform& level0, int level);
 
-/// MC surface topology of {phi = 0} (volumeToMesh, adaptivity 0), specks as in PyramidOptions.
+/// MC surface topology of {phi = 0} (volumeToMesh, adaptivity 0, as marching_cubes() in volume.h sees phi),
+/// specks as in PyramidOptions. Counted from the cells (count_mc_surface, mc_topology.h), not meshed:
+/// exactly the components and V - E + F of the polygon mesh; areas from volumeToMesh's vertex positions.
 /// h0 (level 0's voxel size) is unused: the absolute threshold is in voxels of phi's own level.
-/// phi is meshed with marching_cubes_in_place() (volume.h): a density's values are negated and restored in
-/// place, so phi must not be read concurrently.
+/// A density's values are negated and restored in place (with_marching_cubes_input), so phi must not be
+/// read concurrently.
 SurfaceTopology surface_topology(openvdb::FloatGrid& phi, double h0, const PyramidOptions& options = {});
 
 /// Build the pyramid of a normalized phi^0 (volume.h). Throws OptionError for options out of range.

@@ -543,9 +543,9 @@ IsoPolygons marching_cubes_in_place(openvdb::FloatGrid& phi, double isoPhi)
 
 namespace {
 
-IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, openvdb::FloatGrid* self)
+/// The iso-value (phi units) marching cubes uses: isoPhi, moved off exact samples (see marching_cubes()).
+double marching_cubes_iso(const openvdb::FloatGrid& phi, double isoPhi, double* shift)
 {
-    IsoPolygons out;
     double iso = isoPhi;
     const ExactScan scan = scan_exact(phi, isoPhi);
     if (scan.exact && scan.maxAbs > 0) {
@@ -556,44 +556,31 @@ IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, op
             delta *= 1.37;
         }
         iso = double(float(isoPhi + delta));
-        out.isoShift = iso - isoPhi;
     }
-    // volumeToMesh picks its winding from the grid class ("inside is above the iso-value" for every class
-    // but GRID_LEVEL_SET), so the grid it meshes is tagged as a level set: its polygons are then wound
-    // towards the side below the iso-value.
-    if (phi_is_density(phi)) {
-        // The density's side: g = -phi meshed at -iso, g < -iso being phi's outside, so the polygons come
-        // wound outward for phi already; samples equal to isoPhi are on g's inside-the-material side.
-        if (self) {
-            // Negation is exact and its own inverse (signed zeros included): phi comes back bit for bit,
-            // also when meshing throws.
-            struct Restore
-            {
-                openvdb::FloatGrid& g;
-                openvdb::GridClass cls;
-                ~Restore()
-                {
-                    normalize(g, -1.0, 0.0);
-                    g.setGridClass(cls);
-                }
-            };
-            normalize(*self, -1.0, 0.0);
-            Restore restore{*self, self->getGridClass()};
-            self->setGridClass(openvdb::GRID_LEVEL_SET);
-            openvdb::tools::volumeToMesh(*self, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
-                                         /*relaxDisorientedTriangles=*/false);
-        } else {
-            openvdb::FloatGrid::Ptr g = phi.deepCopy();
-            normalize(*g, -1.0, 0.0);  // exact negation of every value and the background
-            g->setGridClass(openvdb::GRID_LEVEL_SET);
-            openvdb::tools::volumeToMesh(*g, out.points, out.triangles, out.quads, -iso, /*adaptivity=*/0.0,
-                                         /*relaxDisorientedTriangles=*/false);
-        }
-    } else {
-        openvdb::FloatGrid::ConstPtr tagged = phi.copy();  // shallow: shares the tree
-        openvdb::ConstPtrCast<openvdb::FloatGrid>(tagged)->setGridClass(openvdb::GRID_LEVEL_SET);
-        openvdb::tools::volumeToMesh(*tagged, out.points, out.triangles, out.quads, iso, /*adaptivity=*/0.0,
+    if (shift) *shift = iso - isoPhi;
+    return iso;
+}
+
+IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, openvdb::FloatGrid* self)
+{
+    IsoPolygons out;
+    auto mesh = [&](const openvdb::FloatGrid& g, double iso) {
+        openvdb::tools::volumeToMesh(g, out.points, out.triangles, out.quads, iso, /*adaptivity=*/0.0,
                                      /*relaxDisorientedTriangles=*/false);
+    };
+    const bool density = phi_is_density(phi);
+    if (self) {
+        out.isoShift = with_marching_cubes_input(*self, isoPhi, mesh);
+    } else if (density) {
+        const double iso = marching_cubes_iso(phi, isoPhi, &out.isoShift);
+        openvdb::FloatGrid::Ptr g = phi.deepCopy();
+        normalize(*g, -1.0, 0.0);  // exact negation of every value and the background
+        g->setGridClass(openvdb::GRID_LEVEL_SET);
+        mesh(*g, -iso);
+    } else {
+        mesh(phi, marching_cubes_iso(phi, isoPhi, &out.isoShift));  // a level set: meshed as it is
+    }
+    if (!density) {
         // wound towards phi < 0, the inside: reverse every polygon
         for (auto& t : out.triangles) std::swap(t[1], t[2]);
         for (auto& q : out.quads) std::swap(q[1], q[3]);
@@ -602,5 +589,41 @@ IsoPolygons marching_cubes_impl(const openvdb::FloatGrid& phi, double isoPhi, op
 }
 
 } // namespace
+
+double with_marching_cubes_input(openvdb::FloatGrid& phi, double isoPhi,
+                                 const std::function<void(const openvdb::FloatGrid&, double)>& mesh)
+{
+    double shift = 0.0;
+    const double iso = marching_cubes_iso(phi, isoPhi, &shift);
+    // volumeToMesh picks its winding from the grid class ("inside is above the iso-value" for every class
+    // but GRID_LEVEL_SET), so the grid it meshes is tagged as a level set: its polygons are then wound
+    // towards the side below the iso-value.
+    const openvdb::GridClass cls = phi.getGridClass();
+    struct Restore
+    {
+        openvdb::FloatGrid& g;
+        openvdb::GridClass cls;
+        bool negated;
+        ~Restore()
+        {
+            if (negated) normalize(g, -1.0, 0.0);
+            g.setGridClass(cls);
+        }
+    };
+    if (phi_is_density(phi)) {
+        // The density's side: g = -phi meshed at -iso, g < -iso being phi's outside, so the polygons come
+        // wound outward for phi already; samples equal to isoPhi are on g's inside-the-material side.
+        // Negation is exact and its own inverse (signed zeros included): phi comes back bit for bit, also
+        // when meshing throws.
+        normalize(phi, -1.0, 0.0);
+        Restore restore{phi, cls, true};
+        phi.setGridClass(openvdb::GRID_LEVEL_SET);
+        mesh(phi, -iso);
+    } else {
+        Restore restore{phi, cls, false};
+        mesh(phi, iso);
+    }
+    return shift;
+}
 
 } // namespace vdb_isofit

@@ -41,6 +41,8 @@
 
 #include <openvdb/openvdb.h>
 
+#include <functional>
+
 #include <optional>
 #include <string>
 #include <vector>
@@ -144,6 +146,14 @@ IsoPolygons marching_cubes(const openvdb::FloatGrid& phi, double isoPhi = 0.0);
 /// (bit for bit, also on exceptions) before returning. For large levels (the guard meshes level 0); phi
 /// must not be read concurrently meanwhile.
 IsoPolygons marching_cubes_in_place(openvdb::FloatGrid& phi, double isoPhi = 0.0);
+
+/// The grid and iso-value marching_cubes() gives OpenVDB's mesher, for counting that surface without
+/// meshing it (mc_topology.h): calls mesh(g, iso) with g = phi itself for a level set, or phi negated in
+/// place for a density (restored bit for bit afterwards, also on exceptions), tagged GRID_LEVEL_SET, and
+/// iso = the (possibly shifted) iso-value in g's values; "inside" for the mesher is g < iso. Returns the
+/// shift (phi units, as IsoPolygons::isoShift). phi must not be read concurrently meanwhile.
+double with_marching_cubes_input(openvdb::FloatGrid& phi, double isoPhi,
+                                 const std::function<void(const openvdb::FloatGrid&, double)>& mesh);
 
 /// Names and value types of the grids in a .vdb file ("name [float]", ...). Reads metadata only.
 /// Throws InputError when the file is missing, unreadable or not a .vdb.
