@@ -19,6 +19,8 @@
 #include <random>
 #include <tuple>
 
+#include <tbb/global_control.h>
+
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
@@ -81,6 +83,10 @@ std::vector<McComponent> mesh_components(const std::vector<openvdb::Vec3s>& poin
     return out;
 }
 
+/// volumeToMesh's points are floats: a quad's area moves by up to ~1e-6 voxels^2 from rounding them
+/// (measured at most 2.0e-6 per quad on these grids, 3e-5 relative on components above 0.1 voxels^2).
+constexpr double kAreaRounding = 4e-6;  // largest relative area difference seen (printed by the first case)
+
 struct Compared
 {
     size_t components = 0;
@@ -109,7 +115,11 @@ Compared compare_on(openvdb::FloatGrid& phi)
             CHECK(got.components[k].vertices == ref[k].vertices);
             CHECK(got.components[k].edges == ref[k].edges);
             CHECK(got.components[k].faces == ref[k].faces);
-            CHECK(got.components[k].area == Approx(ref[k].area).epsilon(1e-5));
+            // The reference sums the areas of volumeToMesh's float points, ours the same points in double,
+            // both along each returned quad's 0-2 diagonal (a reversed quad's is v1-v3 of the cell order;
+            // the other diagonal differs by up to 0.44% per component on noise, whose quads are far from
+            // planar).
+            CHECK(got.components[k].area == Approx(ref[k].area).epsilon(1e-5).margin(kAreaRounding * double(ref[k].faces)));
             for (int a = 0; a < 3; ++a) {
                 CHECK(got.components[k].bounds.min()[a] == Approx(ref[k].bounds.min()[a]).margin(1e-4));
                 CHECK(got.components[k].bounds.max()[a] == Approx(ref[k].bounds.max()[a]).margin(1e-4));
@@ -159,17 +169,20 @@ TEST_CASE("count_mc_surface: exactly the polygon mesh's V, E, F per component on
                     CHECK(c.components > 10);
                     holes += c.holeEdges;
                 }
-        // Noise has faces whose two cells resolve an ambiguity differently: the meshes have holes, so the
-        // edge count is really exercised (not 2F).
-        CHECK(holes != 0);
+        // OpenVDB's ambiguous-face correction keeps white noise closed (measured): E = 2F here.
+        CHECK(holes == 0);
     }
     SECTION("random activity: OpenVDB's rule for sign changes between inactive voxels")
     {
+        long holes = 0;
         for (unsigned seed = 11; seed <= 16; ++seed) {
             CAPTURE(seed);
             auto g = noise(seed, 0, 24, false, seed % 2 ? openvdb::GRID_FOG_VOLUME : openvdb::GRID_LEVEL_SET, 0.5);
-            compare_on(*g);
+            holes += compare_on(*g).holeEdges;
         }
+        // sign changes between inactive voxels leave holes at the rim of the marked cells: E != 2F there,
+        // so the per-face edge count is exercised
+        CHECK(holes != 0);
     }
     SECTION("tiles next to leaves: active and inactive tiles, both signs")
     {
@@ -235,4 +248,122 @@ TEST_CASE("surface_topology: areas in voxels^2 of the level, bounds in world uni
             CHECK(t.bounds.max()[a] == Approx(shape.bounds.max()[a]).margin(h));
         }
     }
+}
+
+namespace {
+
+/// The guard as it was computed before mc_topology (main at ed939dc): volumeToMesh's polygons through
+/// marching_cubes(), V, E, F, world area and world bounds per component by union-find and an edge sort,
+/// the same speck rule (areas in voxels^2 of phi's level: world area / h^2).
+SurfaceTopology mesh_based_topology(const openvdb::FloatGrid& phi, const PyramidOptions& options)
+{
+    const IsoPolygons mc = marching_cubes(phi, 0.0);
+    const std::vector<McComponent> comps = mesh_components(mc.points, mc.quads, mc.triangles);
+    SurfaceTopology topo;
+    topo.triangles = mc.triangles.size() + 2 * mc.quads.size();
+    if (comps.empty()) return topo;
+    const double h = phi.voxelSize()[0];
+    double maxArea = 0.0, totalArea = 0.0;
+    for (const McComponent& c : comps) {
+        maxArea = std::max(maxArea, c.area / (h * h));
+        totalArea += c.area / (h * h);
+    }
+    const double minArea = std::max(options.speckAreaFraction * totalArea, options.speckMinArea);
+    for (const McComponent& c : comps) {
+        if (c.area / (h * h) < minArea && c.area / (h * h) < maxArea) {
+            ++topo.specks;
+            continue;
+        }
+        ++topo.components;
+        topo.eulerCharacteristic += int(c.euler());
+        topo.bounds.expand(c.bounds);
+    }
+    return topo;
+}
+
+void check_same_topology(openvdb::FloatGrid& phi, const PyramidOptions& options = {})
+{
+    const SurfaceTopology ref = mesh_based_topology(phi, options);
+    const SurfaceTopology got = surface_topology(phi, phi.voxelSize()[0], options);
+    CHECK(got.components == ref.components);
+    CHECK(got.eulerCharacteristic == ref.eulerCharacteristic);
+    CHECK(got.specks == ref.specks);
+    CHECK(got.triangles == ref.triangles);
+    // world bounds: ref from float world points, ours from double index points mapped once
+    const double h = phi.voxelSize()[0];
+    for (int a = 0; a < 3; ++a) {
+        const double tol = 1e-5 * h + 1e-6 * std::abs(ref.bounds.max()[a]) + 1e-6 * std::abs(ref.bounds.min()[a]);
+        CHECK(got.bounds.min()[a] == Approx(ref.bounds.min()[a]).margin(tol));
+        CHECK(got.bounds.max()[a] == Approx(ref.bounds.max()[a]).margin(tol));
+    }
+}
+
+bool same_surface(const McSurface& a, const McSurface& b)
+{
+    if (a.quads != b.quads || a.components.size() != b.components.size()) return false;
+    for (size_t k = 0; k < a.components.size(); ++k) {
+        const McComponent &x = a.components[k], &y = b.components[k];
+        if (x.vertices != y.vertices || x.edges != y.edges || x.faces != y.faces || x.area != y.area ||
+            x.bounds.min() != y.bounds.min() || x.bounds.max() != y.bounds.max())
+            return false;
+    }
+    return true;
+}
+
+} // namespace
+
+TEST_CASE("surface_topology equals the mesh-based guard: tori, spheres, shells, noise at voxels 0.005, 1, 3.7",
+          "[mc_topology]")
+{
+    for (double h : {0.005, 1.0, 3.7}) {
+        for (ShapeKind k : {ShapeKind::Sphere, ShapeKind::Torus, ShapeKind::HollowSphere, ShapeKind::Vessel,
+                            ShapeKind::Blob}) {
+            const TestShape shape = standard_shape(k, 40, h);
+            for (bool fog : {false, true}) {
+                CAPTURE(h, shape.name, fog);
+                Volume vol = make_volume(fog ? make_fog_grid(shape, h) : make_level_set_grid(shape, h),
+                                         fog ? VolumeOptions{"", 500.0} : VolumeOptions{});
+                check_same_topology(*vol.phi);
+                if (k != ShapeKind::Blob) {
+                    const SurfaceTopology t = surface_topology(*vol.phi, h);
+                    CHECK(t.components == shape.components);
+                    CHECK(t.eulerCharacteristic == shape.eulerCharacteristic);
+                }
+            }
+        }
+        // White noise: hundreds of small components around the speck thresholds (both rules exercised).
+        for (unsigned seed = 31; seed <= 34; ++seed)
+            for (auto cls : {openvdb::GRID_FOG_VOLUME, openvdb::GRID_LEVEL_SET}) {
+                CAPTURE(h, seed, int(cls));
+                auto g = noise(seed, -9, 13, seed % 2 == 0, cls);
+                g->setTransform(openvdb::math::Transform::createLinearTransform(h));
+                PyramidOptions po;
+                // Only the absolute rule, at a few cells' worth of voxels^2: noise has components on both sides
+                // of it (the 0.1% rule would keep only the largest here).
+                po.speckAreaFraction = 0.0;
+                po.speckMinArea = 1.0;
+                check_same_topology(*g, po);
+                const SurfaceTopology t = surface_topology(*g, h, po);
+                CHECK(t.specks > 0);
+                CHECK(t.components > 1);
+            }
+    }
+}
+
+TEST_CASE("count_mc_surface is identical for 1 and 2 threads", "[mc_topology][threads]")
+{
+    auto count = [](const openvdb::FloatGrid& g, int threads) {
+        tbb::global_control gc(tbb::global_control::max_allowed_parallelism, size_t(threads));
+        return count_mc_surface(g, 0.0);
+    };
+    for (unsigned seed = 41; seed <= 43; ++seed) {
+        CAPTURE(seed);
+        auto g = noise(seed, -20, 28, false, openvdb::GRID_LEVEL_SET);
+        CHECK(same_surface(count(*g, 1), count(*g, 2)));
+    }
+    const TestShape shape = standard_shape(ShapeKind::Torus, 64, 3.7);
+    Volume vol = make_volume(make_level_set_grid(shape, 3.7));
+    const McSurface one = count(*vol.phi, 1);
+    CHECK(one.components.size() == 1);
+    CHECK(same_surface(one, count(*vol.phi, 2)));
 }

@@ -32,7 +32,8 @@ using TreeT = openvdb::FloatTree;
 using BoolTreeT = TreeT::ValueConverter<bool>::Type;
 using Int16TreeT = TreeT::ValueConverter<openvdb::Int16>::Type;
 using Index32TreeT = TreeT::ValueConverter<openvdb::Index32>::Type;
-/// One marked cell: (first vertex << 8) | corrected sign configuration. Off = not marked.
+/// One marked cell: (first vertex << 16) | volumeToMesh's 16-bit cell flags (corrected sign configuration,
+/// INSIDE, XEDGE/YEDGE/ZEDGE). Off = not marked.
 using CellTreeT = TreeT::ValueConverter<openvdb::Int64>::Type;
 using CellLeafT = CellTreeT::LeafNodeType;
 using CellAcc = openvdb::tree::ValueAccessor<const CellTreeT>;
@@ -62,14 +63,17 @@ struct LocalEdgeIndex
 };
 const LocalEdgeIndex kLocal;
 
-inline unsigned signs_of(openvdb::Int64 cell) { return unsigned(cell & 0xFF); }
+constexpr int kFlagBits = 16;
+inline unsigned signs_of(openvdb::Int64 cell) { return unsigned(cell & vtm::SIGNS); }
+inline unsigned flags_of(openvdb::Int64 cell) { return unsigned(cell & 0xFFFF); }
+inline uint32_t first_vertex(openvdb::Int64 cell) { return uint32_t(cell >> kFlagBits); }
 inline bool crosses(unsigned s, int e) { return ((s >> kEdges[e].c0) ^ (s >> kEdges[e].c1)) & 1u; }
 
 /// The vertex of a cell's group holding local edge e (volumeToMesh's indexing: one point per group).
 inline uint32_t vertex_of(openvdb::Int64 cell, int e)
 {
     const unsigned s = signs_of(cell);
-    const uint32_t base = uint32_t(cell >> 8);
+    const uint32_t base = first_vertex(cell);
     return vtm::sEdgeGroupTable[s][0] > 1 ? base + vtm::sEdgeGroupTable[s][e] - 1 : base;
 }
 
@@ -139,6 +143,9 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
     McSurface out;
     const TreeT& tree = g.tree();
     const float isoF = float(iso);
+    // volumeToMesh inverts the orientation of every grid class but level sets (its "inside is above the
+    // iso-value" rule); the orientation decides which diagonal the quads' area is summed along.
+    const bool invert = g.getGridClass() != openvdb::GRID_LEVEL_SET;
 
     // 0. OpenVDB's marking and sign correction (what volumeToMesh does first), then one vertex per group.
     Int16TreeT signFlags(0);
@@ -173,7 +180,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                 openvdb::Int64 next = leafFirst[n];
                 for (auto it = leaves[n]->beginValueOn(); it; ++it) {
                     const uint8_t s = uint8_t(vtm::SIGNS & sl->getValue(it.pos()));
-                    it.setValue((next << 8) | s);
+                    it.setValue((next << kFlagBits) | openvdb::Int64(uint16_t(sl->getValue(it.pos()))));
                     next += vtm::sEdgeGroupTable[s][0];
                 }
             }
@@ -198,7 +205,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                 else
                     vtm::getCellVertexValues(acc, ijk, values);
                 const size_t count = vtm::computeCellPoints(points, values, uint8_t(signs_of(*it)), iso);
-                const uint32_t base = uint32_t(*it >> 8);
+                const uint32_t base = first_vertex(*it);
                 for (size_t k = 0; k < count; ++k) pos[base + k] = points[k] + ijk.asVec3d();
             }
         }
@@ -216,7 +223,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
     std::atomic<size_t> quads{0};
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nLeaves), [&](const tbb::blocked_range<size_t>& r) {
         CellAcc acc(cells);
-        CellLookup look{acc};
+        CellLookup look{acc, nullptr, Coord()};
         size_t localQuads = 0;
         for (size_t n = r.begin(); n != r.end(); ++n) {
             const CellLeafT& leaf = *leaves[n];
@@ -225,17 +232,25 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                 const Coord ijk = it.getCoord();
                 const Coord local = CellLeafT::offsetToLocalCoord(it.pos());
                 const openvdb::Int64 cell = *it;
-                const unsigned s = signs_of(cell);
+                const unsigned flags = flags_of(cell);
+                // volumeToMesh's orientation of this cell's quads (addPrim's `reverse`): INSIDE is corner 0's
+                // side before the ambiguity correction (which complements the signs, so signs & 1 may differ)
+                const bool inside = bool(flags & vtm::INSIDE) != invert;
                 uint8_t emits = 0;
                 for (int axis = 0; axis < 3; ++axis) {
-                    const int d0[3] = {0, 0, 0};
-                    if (!crosses(s, kLocal(axis, d0))) continue;
+                    if (!(flags & (unsigned(vtm::XEDGE) << axis))) continue;  // volumeToMesh's own edge flags
                     uint32_t v[4];
                     if (!quad_at(look, ijk, axis, v)) continue;
                     emits |= uint8_t(1u << axis);
                     ++localQuads;
                     ++facesOwn[v[0]];
-                    areaOwn[v[0]] += tri_area(pos[v[0]], pos[v[1]], pos[v[2]]) + tri_area(pos[v[0]], pos[v[2]], pos[v[3]]);
+                    // The area of the two triangles a user gets when splitting the returned quad along its 0-2
+                    // diagonal: a reversed quad is (v3, v2, v1, v0), so its diagonal is v1-v3. On a non-planar
+                    // quad the two diagonals give different areas (white noise: up to 0.3% per component).
+                    const bool reversed = axis == 2 ? !inside : inside;
+                    areaOwn[v[0]] += reversed
+                        ? tri_area(pos[v[1]], pos[v[2]], pos[v[3]]) + tri_area(pos[v[1]], pos[v[3]], pos[v[0]])
+                        : tri_area(pos[v[0]], pos[v[1]], pos[v[2]]) + tri_area(pos[v[0]], pos[v[2]], pos[v[3]]);
                     for (uint32_t x : v) used[x].store(1, std::memory_order_relaxed);
                     const int u = axis == 2 ? 1 : (axis + 1) % 3, w = axis == 2 ? 0 : (axis + 2) % 3;
                     if (local[u] > 0 && local[w] > 0) {
@@ -244,7 +259,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                         crossing[n].push_back({v[0], v[1], v[2], v[3]});
                     }
                 }
-                emitted[size_t(cell >> 8)] = emits;
+                emitted[first_vertex(cell)] = emits;
             }
         }
         quads += localQuads;
@@ -255,7 +270,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
     //     marked cell, the distinct (group, group) pairs of the face's grid edges that carry a quad.
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nLeaves), [&](const tbb::blocked_range<size_t>& r) {
         CellAcc acc(cells);
-        CellLookup look{acc};
+        CellLookup look{acc, nullptr, Coord()};
         for (size_t n = r.begin(); n != r.end(); ++n) {
             const CellLeafT& leaf = *leaves[n];
             look.set_leaf(leaf);
@@ -276,7 +291,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                             d[axis] = 1;
                             d[across] = o;
                             const int le = kLocal(along, d);
-                            if (!crosses(s, le)) continue;
+                            if (!crosses(s, le)) continue;  // only a filter: the correction complements signs, keeping crossings
                             if (!otherKnown) {
                                 Coord nb = ijk;
                                 nb[axis] += 1;
@@ -286,7 +301,7 @@ McSurface count_mc_surface(const openvdb::FloatGrid& g, double iso)
                             if (other < 0) break;
                             openvdb::Int64 owner;  // the cell at the grid edge's start owns its quad
                             if (!look(ijk + Coord(d[0], d[1], d[2]), owner)) continue;
-                            if (!(emitted[size_t(owner >> 8)] & (1u << along))) continue;
+                            if (!(emitted[first_vertex(owner)] & (1u << along))) continue;
                             const uint32_t a = vertex_of(cell, le);
                             d[axis] = 0;
                             const uint32_t b = vertex_of(other, kLocal(along, d));

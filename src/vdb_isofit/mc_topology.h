@@ -23,9 +23,13 @@
 /// computing and storing the points and polygons and, in the caller, sorting the polygon edges.
 /// Components: union-find over the vertices, joined by the quads; quads whose four cells lie in one leaf
 /// are joined in parallel over leaves (each leaf's vertices are a contiguous range), the rest serially in
-/// leaf order. Areas: each quad's area (split along its 0-2 diagonal, as summed from volumeToMesh's quads)
+/// leaf order. Areas: each quad's area split along the 0-2 diagonal of the quad as volumeToMesh returns it
+/// (its orientation: cells whose corner 0 is inside, INSIDE before the ambiguity correction, emit their x
+/// and y quads reversed and their z quads not, so the diagonal is v1-v3 or v0-v2 of the cell order; the
+/// wrong one changes a component's area by up to 0.44% on white noise, whose quads are far from planar),
 /// from the vertex positions volumeToMesh computes (the average of its group's edge crossings), summed per
-/// owning cell, then per component in vertex order: the same sums for any thread count.
+/// owning cell, then per component in vertex order: the same sums for any thread count. Quads are emitted
+/// where volumeToMesh's own XEDGE/YEDGE/ZEDGE cell flags say so.
 
 #include <openvdb/openvdb.h>
 
@@ -40,7 +44,7 @@ struct McComponent
     int64_t vertices = 0;  ///< polygon-mesh vertices (used by some quad)
     int64_t edges = 0;     ///< distinct polygon edges
     int64_t faces = 0;     ///< quads
-    double area = 0.0;     ///< index units of the grid (voxels^2), quads split along their 0-2 diagonal
+    double area = 0.0;     ///< index units of the grid (voxels^2), quads split along their returned 0-2 diagonal
     openvdb::BBoxd bounds; ///< index space of the grid: bounds of the component's vertices
     int64_t euler() const { return vertices - edges + faces; }
 };
