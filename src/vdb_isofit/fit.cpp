@@ -31,6 +31,34 @@ void say(const FitOptions& o, const std::string& line)
 }
 
 
+/// Triangles (positions `points`) whose normal points against grad phi^l at their centroid: turned over
+/// with respect to the surface (a pleat of the mesh lying on S^l). undo_flips() exempts them, so that a
+/// relaxation or projection that turns them back the right way is kept (undoing it would lock the pleat
+/// in). Parallel, deterministic. Cost O(triangles) gradient samples.
+std::vector<unsigned char> against_surface(const Mesh& mesh, const std::vector<Vec3>& points, const LevelField& f)
+{
+    std::vector<unsigned char> against(mesh.triangles.size(), 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 2048),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                          const LevelField::Sampler smp(f);
+                          for (size_t t = r.begin(); t != r.end(); ++t) {
+                              const Tri& tri = mesh.triangles[t];
+                              const Vec3 a = points[tri[0]], b = points[tri[1]], c = points[tri[2]];
+                              const Vec3 n = (b - a).cross(c - a);
+                              against[t] = n.dot(smp.phiGradient((a + b + c) / 3.0)) < 0.0;
+                          }
+                      });
+    return against;
+}
+
+/// undo_flips() at level 0 (FitOptions::undoFlips), exempting the triangles that faced against S^0 before.
+void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
+                          const LevelField& f)
+{
+    const std::vector<unsigned char> against = against_surface(mesh, before, f);
+    undo_flips(mesh, points, before, &against);
+}
+
 /// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
 /// vertices end on S^l (except the failures, which are counted).
 ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
@@ -40,7 +68,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     std::vector<Vec3> before;
     if (o.undoFlips && f.level == 0) before = h.points();
     ProjectStats first = project(mesh, adj, f, h.points(), o.projection);
-    if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
+    if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
@@ -57,7 +85,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
             const ProjectStats re = project(mesh, adj, f, h.points(), o.projection, &again);
             last.failed = re.failed;
         }
-        if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
+        if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ++ls.rounds;
     }
     ls.projectionFailures = last.failed;
@@ -92,7 +120,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
         const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
-        if (o.undoFlips && f.level == 0) undo_flips(mesh, h.points(), before);
+        if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ls.projectionFailures = p.failed;
         ++ls.rounds;
     }
@@ -318,6 +346,11 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     fin.voxelSize = f0.voxelSize;
     fin.trianglesIn = h.mesh().triangleCount();
     const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin);
+    if (o.unfold.maxPasses > 0) {
+        const UnfoldStats us = unfold(h.mesh(), h.points(), f0, o.unfold);
+        stats.foldedEdgesBeforeRepair = us.foldedBefore;
+        stats.foldedEdgesAfterRepair = us.foldedAfter;
+    }
     fin.trianglesOut = fin.trianglesIn;
     fin.verticesOut = h.mesh().vertexCount();
     fin.seconds = seconds_since(t0);

@@ -29,6 +29,7 @@
 #include "vdb_isofit/refine.h"
 #include "vdb_isofit/relax.h"
 #include "vdb_isofit/topology_fit.h"
+#include "vdb_isofit/unfold.h"
 
 #include <functional>
 #include <string>
@@ -73,6 +74,9 @@ struct FitOptions
     bool undoFlips = true;
     ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
     RelaxOptions relaxation;      ///< see relax.h
+    /// Fold repair after the final projection (unfold.h; maxPasses 0 = off). Measured on the soak's 1000
+    /// random volumes: the 25 outputs with a folded edge had them at sharp concave creases (blob unions)
+    UnfoldOptions unfold;
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
     std::function<void(const std::string&)> progress;
 };
@@ -137,6 +141,9 @@ struct FitStats
     int adaptiveRoundsDone = 0;
     std::string stopReason;            ///< why the adaptive rounds stopped
     size_t projectionFailures = 0;     ///< vertices whose final projection onto S^0 failed
+    size_t foldedEdgesBeforeRepair = 0; ///< edges folded beyond FitOptions::unfold's angle after the final
+                                        ///< projection, before the fold repair (unfold.h)
+    size_t foldedEdgesAfterRepair = 0;  ///< ... after it
     // output
     size_t vertices = 0, triangles = 0;
     int maxRefinementLevel = 0;        ///< deepest red level of the hierarchy

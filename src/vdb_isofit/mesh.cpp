@@ -515,9 +515,15 @@ MeshStats mesh_stats(const Mesh& mesh)
 // in `before` gets its three vertices back to `before`, repeated until none is left (restoring a vertex
 // can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
 // deterministic. Returns the vertices restored. Used at level 0 (FitOptions::undoFlips).
-size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before)
+size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before,
+                  const std::vector<unsigned char>* mayTurn)
 {
-    auto flipped = [&](const Tri& t) {
+    if (mayTurn && mayTurn->size() != mesh.triangles.size())
+        throw InternalError("undo_flips: mayTurn has " + std::to_string(mayTurn->size()) + " entries for " +
+                            std::to_string(mesh.triangles.size()) + " triangles (a bug)");
+    auto flipped = [&](size_t ti) {
+        if (mayTurn && (*mayTurn)[ti]) return false;
+        const Tri& t = mesh.triangles[ti];
         const Vec3 n = (P[t[1]] - P[t[0]]).cross(P[t[2]] - P[t[0]]);
         const Vec3 o = (before[t[1]] - before[t[0]]).cross(before[t[2]] - before[t[0]]);
         return n.dot(o) <= 0.0;
@@ -527,14 +533,15 @@ size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3
     std::vector<unsigned char> any(mesh.triangles.size(), 0);
     tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 4096),
                       [&](const tbb::blocked_range<size_t>& r) {
-                          for (size_t t = r.begin(); t != r.end(); ++t) any[t] = flipped(mesh.triangles[t]);
+                          for (size_t t = r.begin(); t != r.end(); ++t) any[t] = flipped(t);
                       });
     if (std::find(any.begin(), any.end(), 1) == any.end()) return 0;
     size_t restored = 0;
     for (int it = 0; it < 20; ++it) {
         size_t now = 0;
-        for (const Tri& t : mesh.triangles) {
-            if (!flipped(t)) continue;
+        for (size_t ti = 0; ti < mesh.triangles.size(); ++ti) {
+            if (!flipped(ti)) continue;
+            const Tri& t = mesh.triangles[ti];
             for (int k = 0; k < 3; ++k)
                 if (P[t[k]] != before[t[k]]) {
                     P[t[k]] = before[t[k]];

@@ -135,6 +135,9 @@ MeshStats mesh_stats(const Mesh& mesh);
 /// with the positions `before` gets its three vertices back to `before`, repeated until none is left.
 /// Returns the vertices restored. The test is parallel, the restoring serial in triangle order:
 /// deterministic. Cost O(triangles).
-size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before);
+/// `mayTurn` (optional, one entry per triangle): triangles with a nonzero entry are exempt (the caller knows
+/// they faced the wrong way before, e.g. against the surface's outward normal, so turning them is a repair).
+size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
+                  const std::vector<unsigned char>* mayTurn = nullptr);
 
 } // namespace vdb_isofit

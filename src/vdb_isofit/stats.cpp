@@ -142,6 +142,8 @@ std::string stats_json(const FitStats& st)
     j.str("stop_reason", st.stopReason);
     j.u("projection_failures", st.projectionFailures);
     j.u("off_surface_vertices", st.offSurfaceVertices);
+    j.u("folded_edges_before_repair", st.foldedEdgesBeforeRepair);
+    j.u("folded_edges_after_repair", st.foldedEdgesAfterRepair);
     j.open("output");
     j.u("vertices", st.vertices);
     j.u("triangles", st.triangles);

@@ -1,0 +1,175 @@
+/// @file unfold.cpp
+/// Fold repair on S^0 (unfold.h).
+///
+/// Why the ring centroid: in a pleat two vertices of the folded edge's triangles lie almost on top of each
+/// other in the surface's tangent plane (measured on the soak's blobs: 0.1 voxel apart, across a crease
+/// whose sheets' normals are 120 degrees apart); the centroid of a vertex's ring is where the uniform
+/// Laplacian would put it, on the side of the edge its ring spans, and the walk onto S^0 keeps it on the
+/// surface. Why the acceptance test counts folds first and then the worst angle: the worst angle alone could
+/// improve while a second edge of the same star folds.
+
+#include "vdb_isofit/unfold.h"
+
+#include "vdb_isofit/errors.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+namespace vdb_isofit {
+
+namespace {
+
+Vec3 face_normal(const Mesh& mesh, const std::vector<Vec3>& P, int t)
+{
+    const Tri& tri = mesh.triangles[t];
+    return (P[tri[1]] - P[tri[0]]).cross(P[tri[2]] - P[tri[0]]);
+}
+
+/// Cosine of the angle between the normals of the two triangles of edge (a, b); -1 when one is degenerate
+/// (treated as the worst fold) or the edge is not in a's ring (a bug; also -1).
+double edge_cos(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int a, int b)
+{
+    const int s = adj.offset[a], e = adj.offset[a + 1], k = e - s;
+    for (int i = 0; i < k; ++i) {
+        if (adj.ring[s + i] != b) continue;
+        const Vec3 n0 = face_normal(mesh, P, adj.ringFaces[s + i]);
+        const Vec3 n1 = face_normal(mesh, P, adj.ringFaces[s + (i + k - 1) % k]);
+        const double l = n0.length() * n1.length();
+        return l > 0.0 ? n0.dot(n1) / l : -1.0;
+    }
+    return -1.0;
+}
+
+/// The edges whose dihedral depends on v's position: spokes (v, w) and link edges (w_i, w_i+1).
+struct Score
+{
+    int folded = 0;
+    double worst = 1.0; // smallest cosine
+    bool better_than(const Score& o) const { return folded < o.folded || (folded == o.folded && worst > o.worst + 1e-12); }
+};
+
+Score star_score(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double cosFold)
+{
+    Score sc;
+    const int s = adj.offset[v], e = adj.offset[v + 1], k = e - s;
+    auto add = [&](double c) {
+        sc.folded += c < cosFold;
+        sc.worst = std::min(sc.worst, c);
+    };
+    for (int i = 0; i < k; ++i) {
+        const int w = adj.ring[s + i], x = adj.ring[s + (i + 1) % k];
+        add(edge_cos(mesh, adj, P, v, w));
+        add(edge_cos(mesh, adj, P, w, x));
+    }
+    return sc;
+}
+
+bool star_degenerate(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double minArea2)
+{
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i)
+        if (!(face_normal(mesh, P, adj.ringFaces[i]).lengthSqr() > minArea2)) return true;
+    return false;
+}
+
+/// Vertices of the folded edges' triangles, ascending.
+std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, double cosFold,
+                               size_t* folded)
+{
+    const size_t n = P.size();
+    std::vector<unsigned char> mark(n, 0);
+    std::vector<size_t> count(n, 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t a = r.begin(); a != r.end(); ++a) {
+            for (int i = adj.offset[a]; i < adj.offset[a + 1]; ++i) {
+                const int b = adj.ring[i];
+                if (b < int(a)) continue; // each edge once, from its lower end
+                if (edge_cos(mesh, adj, P, int(a), b) < cosFold) ++count[a];
+            }
+        }
+    });
+    size_t total = 0;
+    for (size_t a = 0; a < n; ++a) {
+        total += count[a];
+        if (!count[a]) continue;
+        const int s = adj.offset[a], k = adj.offset[a + 1] - s;
+        for (int i = 0; i < k; ++i) {
+            const int b = adj.ring[s + i];
+            if (b < int(a) || edge_cos(mesh, adj, P, int(a), b) >= cosFold) continue;
+            mark[a] = mark[b] = 1;
+            mark[adj.ring[s + (i + 1) % k]] = 1;
+            mark[adj.ring[s + (i + k - 1) % k]] = 1;
+        }
+    }
+    if (folded) *folded = total;
+    std::vector<int> out;
+    for (size_t v = 0; v < n; ++v)
+        if (mark[v]) out.push_back(int(v));
+    return out;
+}
+
+} // namespace
+
+size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
+                          double foldAngleDegrees)
+{
+    size_t folded = 0;
+    fold_vertices(mesh, adj, points, std::cos(foldAngleDegrees * M_PI / 180.0), &folded);
+    return folded;
+}
+
+UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& field, const UnfoldOptions& o)
+{
+    if (!(o.foldAngleDegrees > 90.0 && o.foldAngleDegrees <= 180.0))
+        throw OptionError("unfold: fold angle must be in (90, 180] degrees, got " + std::to_string(o.foldAngleDegrees));
+    if (o.maxPasses < 0) throw OptionError("unfold: passes must be >= 0");
+    if (!(o.footRadiusVoxels > 0.0))
+        throw OptionError("unfold: foot radius must be > 0 voxels, got " + std::to_string(o.footRadiusVoxels));
+    UnfoldStats st;
+    const Adjacency adj = Adjacency::build(mesh);
+    const double cosFold = std::cos(o.foldAngleDegrees * M_PI / 180.0);
+    const double h = field.voxelSize;
+    const double minArea2 = std::pow(1e-6 * h * h, 2); // |2 * area|^2 below (1e-6 voxel^2)^2: degenerate
+    const LevelField::Sampler smp(field);
+    std::vector<int> verts = fold_vertices(mesh, adj, P, cosFold, &st.foldedBefore);
+    st.foldedAfter = st.foldedBefore;
+    for (int pass = 0; pass < o.maxPasses && st.foldedAfter > 0; ++pass) {
+        ++st.passes;
+        size_t moved = 0;
+        for (int v : verts) {
+            const int s = adj.offset[v], e = adj.offset[v + 1];
+            if (e - s < 3) continue;
+            Vec3 c(0.0);
+            for (int i = s; i < e; ++i) c += P[adj.ring[i]];
+            c /= double(e - s);
+            const Vec3 old = P[v];
+            Score best = star_score(mesh, adj, P, v, cosFold);
+            Vec3 bestPos = old;
+            // The centroid, and halfway to it (a full step can overshoot on a thin ring).
+            for (const double w : {1.0, 0.5}) {
+                Vec3 foot;
+                if (!smp.surfaceFoot(old + w * (c - old), o.footRadiusVoxels * h, foot)) continue;
+                P[v] = foot;
+                const Score sc = star_score(mesh, adj, P, v, cosFold);
+                if (sc.better_than(best) && !star_degenerate(mesh, adj, P, v, minArea2)) {
+                    best = sc;
+                    bestPos = foot;
+                }
+                P[v] = old;
+            }
+            if (bestPos != old) {
+                P[v] = bestPos;
+                ++moved;
+            }
+        }
+        st.moves += moved;
+        verts = fold_vertices(mesh, adj, P, cosFold, &st.foldedAfter);
+        if (moved == 0) break;
+    }
+    return st;
+}
+
+} // namespace vdb_isofit

@@ -1,0 +1,56 @@
+#pragma once
+/// @file unfold.h
+/// Repair of folded edges left on S^0 after the final projection (issue 11's soak: every output without
+/// folded edges).
+///
+/// A folded edge is one whose two triangles' normals make an angle above a threshold: the mesh doubles back
+/// on itself there. Measured where the fit leaves them (random blobs, noisy shapes, plates with holes; the
+/// soak's 1000 volumes): at concave creases where two sheets of S^0 meet at a sharp angle (the union of
+/// blobs), a vertex of one sheet and a vertex of the other end up on the same side of their shared edge;
+/// all vertices are on S^0 and the projection and relaxation (whose normals are the mesh's own, wrong in a
+/// pleat) do not undo it.
+///
+/// The repair moves vertices only (the semi-regular connectivity is kept): every vertex of a folded edge's
+/// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat),
+/// walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the move is kept only
+/// when the largest fold angle among the edges around the vertex goes down and no triangle of its star turns
+/// over or degenerates. Passes repeat while folds remain and a pass changed something. Serial in vertex order
+/// (folds are few): deterministic. Cost O(triangles) per pass to find the folds, plus O(folds).
+
+#include "vdb_isofit/field.h"
+#include "vdb_isofit/mesh.h"
+
+#include <cstddef>
+#include <vector>
+
+namespace vdb_isofit {
+
+struct UnfoldOptions
+{
+    /// An edge is folded when its triangles' normals make an angle above this, degrees, (90, 180]. Below
+    /// validate()'s 170 so that an anisotropic map to the input's world (which changes angles) cannot make
+    /// a repaired edge fold there.
+    double foldAngleDegrees = 150.0;
+    int maxPasses = 20;             ///< passes over the folded edges, >= 0 (0 = off)
+    double footRadiusVoxels = 1.5;  ///< the moved vertex must reach S^0 within this, voxels of level 0, > 0
+};
+
+struct UnfoldStats
+{
+    size_t foldedBefore = 0; ///< folded edges (UnfoldOptions::foldAngleDegrees) before the repair
+    size_t foldedAfter = 0;  ///< ... after it
+    size_t moves = 0;        ///< vertex moves kept
+    int passes = 0;          ///< passes done
+};
+
+/// Repair folded edges of the closed mesh `mesh` with positions `points` (which may be mesh.points or
+/// Hierarchy::points()) against S^0 of `field` (see the file comment). Vertices move only onto S^0.
+/// Precondition: closed manifold oriented mesh. Throws OptionError on bad options.
+UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField& field,
+                   const UnfoldOptions& options = {});
+
+/// Edges of `mesh` (positions `points`) whose triangles' normals make an angle above foldAngleDegrees.
+size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
+                          double foldAngleDegrees);
+
+} // namespace vdb_isofit

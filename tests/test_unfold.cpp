@@ -1,0 +1,76 @@
+// Fold repair on S^0 (unfold.h): a pleat made on a sphere's mesh (one vertex pushed past its neighbour, on
+// S^0) is opened, every vertex stays on S^0, and a mesh without folds is left as it is; voxel sizes 0.005,
+// 1 and 3.7.
+#include "helpers.h"
+#include "mesh_fixtures.h"
+
+#include "vdb_isofit/distance.h"
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/project.h"
+#include "vdb_isofit/unfold.h"
+#include "vdb_isofit/volume.h"
+
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+using namespace vdb_isofit;
+using namespace vdb_isofit::test;
+
+TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unfold]")
+{
+    for (const double h : {0.005, 1.0, 3.7}) {
+        CAPTURE(h);
+        const double R = 12.0 * h;
+        const Volume vol = make_volume(make_level_set_grid(sphere_shape(R), openvdb::math::Transform::createLinearTransform(h)));
+        const LevelField f0 = build_distance_field(vol.phi, 0);
+        Mesh m = fixtures::sphere_uv(24, 12, R);
+        REQUIRE(project(m, f0).failed == 0);
+        const Adjacency adj = Adjacency::build(m);
+        CHECK(count_folded_edges(m, adj, m.points, 150.0) == 0);
+        {
+            std::vector<Vec3> P = m.points;
+            const UnfoldStats st = unfold(m, P, f0);
+            CHECK(st.foldedBefore == 0);
+            CHECK(st.moves == 0);
+            CHECK(P == m.points);
+        }
+        // The pleat: an equator vertex pushed past its neighbour on the next latitude, then onto S^0.
+        const int v = 1 + 5 * 24, w = 1 + 6 * 24;
+        const LevelField::Sampler smp(f0);
+        Vec3 foot;
+        REQUIRE(smp.surfaceFoot(m.points[w] + 0.5 * (m.points[w] - m.points[v]), 2.0 * h, foot));
+        m.points[v] = foot;
+        const size_t folded = count_folded_edges(m, adj, m.points, 150.0);
+        REQUIRE(folded > 0); // the fixture really folds
+        CHECK(!validate(m).ok());
+        const UnfoldStats st = unfold(m, m.points, f0);
+        CHECK(st.foldedBefore == folded);
+        CHECK(st.foldedAfter == 0);
+        CHECK(st.moves > 0);
+        CHECK(count_folded_edges(m, adj, m.points, 150.0) == 0);
+        const ValidationReport rep = validate(m);
+        CAPTURE(rep.message);
+        CHECK(rep.ok());
+        double worst = 0.0;
+        for (const Vec3& p : m.points) worst = std::max(worst, std::abs(first_order_distance(smp, p)));
+        CHECK(worst < 1e-3 * h);
+    }
+}
+
+TEST_CASE("unfold options are checked", "[unfold]")
+{
+    const Volume vol = make_volume(make_level_set_grid(sphere_shape(8.0), openvdb::math::Transform::createLinearTransform(1.0)));
+    const LevelField f0 = build_distance_field(vol.phi, 0);
+    Mesh m = fixtures::sphere_uv(12, 6, 8.0);
+    UnfoldOptions o;
+    o.foldAngleDegrees = 90.0;
+    CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
+    o = UnfoldOptions{};
+    o.footRadiusVoxels = 0.0;
+    CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
+    o = UnfoldOptions{};
+    o.maxPasses = -1;
+    CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
+}
