@@ -1,9 +1,8 @@
 // The random-volume soak's CTest part (issue 11): 30 seeds of soak.h's generator, every output closed,
 // manifold, oriented, with MC's significant components and genus and a maximum error <= 1 voxel. The seeds
 // are the first 30, not a chosen set; scripts/soak.sh runs 1000.
-// The 30-seed case is hidden ("[.]": not in CTest, run it with `vdb_isofit_tests "[soak30]"`) because the
-// fit on main fails it: seed 16 (fog blob, 6 spheres, h 3.442, 4 levels) gives a folded edge (its two
-// triangles face opposite ways). It joins the suite when the fit passes it; the checks are not weakened.
+// The 30-seed case was hidden while the fit failed it (seed 16: a folded edge); with the fold repair
+// (unfold.h) and the level-0 undo that lets pleats turn back, seeds 1..30 pass, so CTest runs it.
 #include "mesh_fixtures.h"
 #include "soak.h"
 
@@ -13,7 +12,7 @@ using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
 TEST_CASE("soak: 30 random volumes mesh closed, manifold, oriented, with MC's topology, error <= 1 voxel",
-          "[.][soak30]")
+          "[soak][soak30]")
 {
     for (uint64_t seed = 1; seed <= 30; ++seed) {
         const SoakCase c = make_soak_case(seed);

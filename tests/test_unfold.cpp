@@ -28,7 +28,7 @@ TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unf
         Mesh m = fixtures::sphere_uv(24, 12, R);
         REQUIRE(project(m, f0).failed == 0);
         const Adjacency adj = Adjacency::build(m);
-        CHECK(count_folded_edges(m, adj, m.points, 150.0) == 0);
+        CHECK(count_folded_edges(m, adj, m.points, UnfoldOptions{}.foldAngleDegrees) == 0);
         {
             std::vector<Vec3> P = m.points;
             const UnfoldStats st = unfold(m, P, f0);
@@ -42,14 +42,14 @@ TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unf
         Vec3 foot;
         REQUIRE(smp.surfaceFoot(m.points[w] + 0.5 * (m.points[w] - m.points[v]), 2.0 * h, foot));
         m.points[v] = foot;
-        const size_t folded = count_folded_edges(m, adj, m.points, 150.0);
+        const size_t folded = count_folded_edges(m, adj, m.points, UnfoldOptions{}.foldAngleDegrees);
         REQUIRE(folded > 0); // the fixture really folds
         CHECK(!validate(m).ok());
         const UnfoldStats st = unfold(m, m.points, f0);
         CHECK(st.foldedBefore == folded);
         CHECK(st.foldedAfter == 0);
         CHECK(st.moves > 0);
-        CHECK(count_folded_edges(m, adj, m.points, 150.0) == 0);
+        CHECK(count_folded_edges(m, adj, m.points, UnfoldOptions{}.foldAngleDegrees) == 0);
         const ValidationReport rep = validate(m);
         CAPTURE(rep.message);
         CHECK(rep.ok());

@@ -148,8 +148,9 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
             const Vec3 old = P[v];
             Score best = star_score(mesh, adj, P, v, cosFold);
             Vec3 bestPos = old;
-            // The centroid, and halfway to it (a full step can overshoot on a thin ring).
-            for (const double w : {1.0, 0.5}) {
+            // The centroid, halfway to it (a full step can overshoot on a thin ring), and the vertex's own
+            // foot (a vertex the projection left off S^0).
+            for (const double w : {1.0, 0.5, 0.0}) {
                 Vec3 foot;
                 if (!smp.surfaceFoot(old + w * (c - old), o.footRadiusVoxels * h, foot)) continue;
                 P[v] = foot;

@@ -11,8 +11,8 @@
 /// pleat) do not undo it.
 ///
 /// The repair moves vertices only (the semi-regular connectivity is kept): every vertex of a folded edge's
-/// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat),
-/// walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the move is kept only
+/// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat), halfway
+/// to it, and where it is, each walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the move is kept only
 /// when the largest fold angle among the edges around the vertex goes down and no triangle of its star turns
 /// over or degenerates. Passes repeat while folds remain and a pass changed something. Serial in vertex order
 /// (folds are few): deterministic. Cost O(triangles) per pass to find the folds, plus O(folds).
@@ -27,10 +27,11 @@ namespace vdb_isofit {
 
 struct UnfoldOptions
 {
-    /// An edge is folded when its triangles' normals make an angle above this, degrees, (90, 180]. Below
-    /// validate()'s 170 so that an anisotropic map to the input's world (which changes angles) cannot make
-    /// a repaired edge fold there.
-    double foldAngleDegrees = 150.0;
+    /// An edge is folded when its triangles' normals make an angle above this, degrees, (90, 180]. Well
+    /// below validate()'s 170 because an anisotropic input is fitted in its cubic index space and mapped to
+    /// its world afterwards, which opens angles: soak seed 57 (spacing 1 x 1.7 x 1.5) kept a fold in world
+    /// space with 150 here, none with 120. Smooth surfaces have no edge near this at the voxel scale.
+    double foldAngleDegrees = 120.0;
     int maxPasses = 20;             ///< passes over the folded edges, >= 0 (0 = off)
     double footRadiusVoxels = 1.5;  ///< the moved vertex must reach S^0 within this, voxels of level 0, > 0
 };
