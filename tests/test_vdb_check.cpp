@@ -229,6 +229,8 @@ TEST_CASE("fuzz corpus: every seed (and every minimized regression input) ends i
                 read_nifti(path);
             } else if (ext == ".inr") {
                 read_inr(path);
+            } else if (ext == ".nrrd" || ext == ".mha") {
+                read_scan(path);
             } else {
                 read_mesh(path);
             }
@@ -236,5 +238,5 @@ TEST_CASE("fuzz corpus: every seed (and every minimized regression input) ends i
             CHECK(printable(e.what()) == e.what());
         }
     }
-    CHECK(files >= 6); // one seed per reader at least: the corpus was found
+    CHECK(files >= 8); // one seed per reader at least: the corpus was found
 }

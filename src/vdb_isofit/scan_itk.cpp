@@ -2,6 +2,7 @@
 /// The formats ITK reads (NRRD, MetaImage, MINC, DICOM files and DICOM series through GDCM), turned into the project's RawScan in RAS (see scan_io.h for the frame, scan_grid.h for the grid).
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/scan_bounds.h"
 #include "vdb_isofit/scan_grid.h"
 #include "vdb_isofit/scan_io.h"
 
@@ -336,6 +337,16 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
         io->SetFileName(path);
         io->ReadImageInformation();
         check_header(*io, path);
+        // ITK allocates the announced image before reading a voxel: the header must fit the file first.
+        AnnouncedScan announced;
+        announced.format = format;
+        announced.voxels = 1;
+        for (unsigned d = 0; d < io->GetNumberOfDimensions(); ++d) {
+            const uint64_t n = io->GetDimensions(d);
+            announced.voxels = n != 0 && announced.voxels > UINT64_MAX / n ? UINT64_MAX : announced.voxels * n;
+        }
+        announced.bytesPerVoxel = uint64_t(io->GetComponentSize()) * io->GetNumberOfComponents();
+        check_announced_size(path, announced);
         info.dataType = type_name(io->GetComponentType());
         info.bigEndian = io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian;
         if (io->GetNumberOfDimensions() > 3)

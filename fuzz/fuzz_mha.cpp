@@ -1,0 +1,8 @@
+/// libFuzzer target: read_scan() on a .mha (MetaImage, local data; ITK's MetaImageIO behind the project's checks).
+#include "fuzz_input.h"
+#include "vdb_isofit/scan_io.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size)
+{
+    return vdb_isofit_fuzz::run(data, size, ".mha", [](const std::string& path) { vdb_isofit::read_scan(path); });
+}

@@ -1,0 +1,34 @@
+#pragma once
+/// @file scan_bounds.h
+/// Bounded reading of the scans ITK reads (issue 11 item 1): ITK allocates the whole image its header
+/// announces (ImageFileReader::Update) before reading one voxel, and MetaIO also allocates the announced
+/// CompressedDataSize, so a few hundred bytes saying "sizes: 100000 100000 100000" would take terabytes.
+/// This checks what a NRRD or MetaImage header announces against the bytes its data can really deliver,
+/// before ITK reads the data.
+
+#include <cstdint>
+#include <string>
+
+namespace vdb_isofit {
+
+/// What ITK's header pass found (ImageIOBase after ReadImageInformation).
+struct AnnouncedScan
+{
+    std::string format;        ///< "nrrd" or "metaimage" (other formats: nothing is checked)
+    uint64_t voxels = 0;       ///< product of all dimensions (all axes, also those above the third)
+    uint64_t bytesPerVoxel = 0;///< component size times components, > 0
+};
+
+/// Throws InputError when the data of the NRRD / MetaImage file `path` cannot hold `scan`'s voxels:
+/// - raw data: header-announced bytes > bytes in the file after the header (attached) or in the data
+///   file(s) (detached: "data file:", ElementDataFile; regular files only, so /dev/zero holds nothing);
+/// - gzip/zlib data: the same against the bytes the stream inflates to, counted without keeping them and
+///   only up to the announced size (so the check costs at most one decompression of the real data);
+///   MetaImage's CompressedDataSize must fit in the file too;
+/// - text data (ascii, hex): at least one byte per voxel.
+/// A list or pattern of data files (NRRD "LIST", "%d", MetaImage "LIST", "%03d") is bounded by the sizes of
+/// all regular files in the header's folder. Cost: reading the header again (up to 1 MB), plus one
+/// inflate pass for compressed data; memory O(64 KB).
+void check_announced_size(const std::string& path, const AnnouncedScan& scan);
+
+} // namespace vdb_isofit

@@ -1,0 +1,134 @@
+/// @file test_scan_bounds.cpp
+/// Bounded reading of the ITK formats (scan_bounds.h): every layout ITK writes (NRRD and MetaImage,
+/// attached and detached data, raw and compressed) still reads, the same files cut short are refused by
+/// the size check before ITK allocates, and hostile headers (sizes far beyond the file, a data file that
+/// is a device, a CompressedDataSize beyond the file) end in one InputError naming what the header
+/// announced and what the file holds.
+#include "helpers.h"
+
+#include "vdb_isofit/errors.h"
+#include "vdb_isofit/scan_io.h"
+
+#include <itkImage.h>
+#include <itkImageFileWriter.h>
+#include <itkMetaImageIO.h>
+#include <itkNrrdImageIO.h>
+
+#include <catch2/catch.hpp>
+
+#include <filesystem>
+#include <fstream>
+
+using namespace vdb_isofit;
+using vdb_isofit::test::temp_path;
+namespace fs = std::filesystem;
+
+namespace {
+
+using ImageS3 = itk::Image<int16_t, 3>;
+
+/// 20x16x12 int16, a ramp with noise-like variation (compresses, but not to nothing).
+ImageS3::Pointer ramp_image()
+{
+    auto img = ImageS3::New();
+    ImageS3::RegionType region;
+    region.SetSize({{20, 16, 12}});
+    img->SetRegions(region);
+    img->Allocate();
+    for (int k = 0; k < 12; ++k)
+        for (int j = 0; j < 16; ++j)
+            for (int i = 0; i < 20; ++i) img->SetPixel({{i, j, k}}, int16_t((i * 37 + j * 11 + k * 101) % 997));
+    return img;
+}
+
+template<typename IO>
+void write(const std::string& path, bool compress)
+{
+    auto writer = itk::ImageFileWriter<ImageS3>::New();
+    writer->SetImageIO(IO::New());
+    writer->SetFileName(path);
+    writer->SetUseCompression(compress);
+    writer->SetInput(ramp_image());
+    writer->Update();
+}
+
+/// The file `path` cut to `size` bytes.
+void cut(const std::string& path, uintmax_t size) { fs::resize_file(path, size); }
+
+std::string error_of(const std::string& path)
+{
+    try {
+        read_scan(path);
+    } catch (const InputError& e) {
+        return e.what();
+    }
+    return "";
+}
+
+} // namespace
+
+TEST_CASE("ITK layouts: attached and detached, raw and compressed, read; cut short, refused before ITK reads",
+          "[scan_bounds]")
+{
+    struct Case { std::string name; bool nrrd, compress; std::string data; };
+    // data: the detached data file ITK writes next to the header ("" = attached).
+    const std::vector<Case> cases = {
+        {"scan.nrrd", true, false, ""},       {"scanz.nrrd", true, true, ""},
+        {"scan.nhdr", true, false, "scan.raw"}, {"scanz.nhdr", true, true, "scanz.raw.gz"},
+        {"scan.mha", false, false, ""},       {"scanz.mha", false, true, ""},
+        {"scan.mhd", false, false, "scan.raw"}, {"scanz.mhd", false, true, "scanz.zraw"},
+    };
+    for (const auto& c : cases) {
+        INFO(c.name);
+        const std::string path = temp_path(c.name);
+        if (c.nrrd) write<itk::NrrdImageIO>(path, c.compress);
+        else write<itk::MetaImageIO>(path, c.compress);
+        const std::string data = c.data.empty() ? path : temp_path(c.data);
+        REQUIRE(fs::exists(data));
+        const ScanVolume vol = read_scan(path);
+        CHECK(vol.info.dims == std::array<int64_t, 3>{{20, 16, 12}});
+        CHECK(vol.info.maxValue == 996.0);
+        // One byte short (raw) or half the stream gone (compressed): refused, with what it announces.
+        const auto size = fs::file_size(data);
+        cut(data, c.compress ? size / 2 : size - 1);
+        const std::string msg = error_of(path);
+        CAPTURE(msg);
+        CHECK(msg.find("announces") != std::string::npos);
+    }
+}
+
+TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, without the allocation",
+          "[scan_bounds]")
+{
+    struct Case { std::string name, text, expect; };
+    const std::vector<Case> cases = {
+        {"huge.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 1000 1000 1000\nendian: little\nencoding: raw\n\nxxxx",
+         "announces 1000000000 voxels (4000000000 bytes) but its raw data holds only 4 bytes"},
+        {"huge_gzip.nrrd", "NRRD0004\ntype: short\ndimension: 3\nsizes: 4000 4000 4000\nendian: little\nencoding: gzip\n\nxxxx",
+         "bytes after decompression"},
+        {"ascii.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 100 100 100\nencoding: ascii\n\n1 2 3\n",
+         "characters"},
+        {"zero.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 512 512 512\nendian: little\nencoding: raw\ndata file: /dev/zero\n",
+         "holds only 0 bytes"},
+        {"list.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 512 512 512\nendian: little\nencoding: raw\ndata file: LIST 3\n/dev/zero\n",
+         "announces"},
+        {"bzip2.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nendian: little\nencoding: bzip2\n\nxx",
+         "bzip2-encoded"},
+        {"huge.mha", "ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 1000\nElementType = MET_FLOAT\nElementDataFile = LOCAL\nxx",
+         "holds only 2 bytes"},
+        {"zlib.mha", "ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 1000\nElementType = MET_FLOAT\nCompressedData = True\nCompressedDataSize = 2\nElementDataFile = LOCAL\nxx",
+         "bytes after decompression"},
+        {"compressed_size.mha", "ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_FLOAT\nCompressedData = True\nCompressedDataSize = 100000000000\nElementDataFile = LOCAL\nxx",
+         "announces 100000000000 bytes of compressed data but holds 2"},
+        {"detached.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 512 512 512\nElementType = MET_FLOAT\nElementDataFile = /dev/zero\n",
+         "holds only 0 bytes"},
+    };
+    for (const auto& c : cases) {
+        INFO(c.name);
+        const std::string path = temp_path(c.name);
+        std::ofstream(path, std::ios::binary) << c.text;
+        const std::string msg = error_of(path);
+        CAPTURE(msg);
+        CHECK(msg.find(c.expect) != std::string::npos);
+    }
+}
