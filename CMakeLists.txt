@@ -50,6 +50,10 @@ find_package(ZLIB REQUIRED)
 target_include_directories(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})
 target_link_libraries(vdb_isofit PRIVATE ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY})
 target_include_directories(vdb_isofit SYSTEM PRIVATE ${ITK_INCLUDE_DIRS})
+# clang (the sanitizer/fuzz tree): Debian's ITK headers know only GCC; cmake/itk_clang_compat.h says why.
+# Only on the files that include ITK (the other files' command lines stay as they are).
+set(VDB_ISOFIT_ITK_CLANG_COMPAT $<$<CXX_COMPILER_ID:Clang>:-include ${CMAKE_CURRENT_SOURCE_DIR}/cmake/itk_clang_compat.h>)
+set_source_files_properties(src/vdb_isofit/scan_itk.cpp PROPERTIES COMPILE_OPTIONS "${VDB_ISOFIT_ITK_CLANG_COMPAT}")
 target_link_libraries(vdb_isofit PRIVATE ${ITK_LIBRARIES})
 # zlib is public: the INR reader uses it, and the tests write gzip-compressed scans with it.
 target_link_libraries(vdb_isofit PUBLIC ZLIB::ZLIB)

@@ -1,33 +1,36 @@
 #!/usr/bin/env bash
 # Fuzz the readers with libFuzzer (README "Fuzzing"). Usage:
 #   scripts/fuzz.sh TARGET|all [SECONDS] [extra libFuzzer flags]
-# TARGET: vdb nifti inr ply obj off (one per reader). SECONDS: per target (default 60).
-# Builds the targets with clang in build-fuzz/ (BUILD_DIR to change), starts from the seed corpus in
-# tests/fuzz/TARGET/ plus what earlier runs found (build-fuzz/corpus/TARGET/), and stops at the first
-# crash, hang (-timeout 20 s) or allocation above 1 GB (-malloc_limit_mb=1024) / RSS above 2 GB: the
-# input is then saved in build-fuzz/artifacts/TARGET/ and the script exits non-zero. Minimize a finding
-# with: build-fuzz/fuzz/fuzz_TARGET -minimize_crash=1 -runs=10000 ARTIFACT, then add it to
-# tests/fuzz/regressions/ (test_fuzz_regressions.cpp reads every file there).
+# TARGET: vdb nifti inr nrrd mha ply obj off (one per reader, each through the project's read function).
+# SECONDS: per target (default 60). The targets are built by scripts/build_asan.sh in the sanitizer tree
+# (build-asan/, BUILD_DIR to change; the same tree scripts/sanitize.sh runs the suite in), so the readers
+# run under AddressSanitizer + UBSan with libFuzzer's coverage. Each target starts from its seed corpus in
+# tests/fuzz/TARGET/ plus what earlier runs kept (BUILD/corpus/TARGET/), and stops at the first crash,
+# sanitizer report, hang (-timeout 20 s), allocation above 1 GB (-malloc_limit_mb=1024) or RSS above 2 GB:
+# the input is then saved in BUILD/artifacts/TARGET/ and the script exits non-zero (after the other targets
+# ran). Minimize a finding with:
+#   BUILD/fuzz/fuzz_TARGET -minimize_crash=1 -max_total_time=60 ARTIFACT
+# then add it to tests/fuzz/regressions/ with the target's extension (test_vdb_check.cpp reads every file
+# under tests/fuzz/ through the reader of its extension).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TARGET=${1:?usage: scripts/fuzz.sh TARGET|all [SECONDS] [libFuzzer flags]}
 SECONDS_EACH=${2:-60}
 shift $(( $# >= 2 ? 2 : 1 ))
-BUILD=${BUILD_DIR:-build-fuzz}
-ALL=(vdb nifti inr ply obj off)
+BUILD=${BUILD_DIR:-build-asan}
+ALL=(vdb nifti inr nrrd mha ply obj off)
 if [ "$TARGET" = all ]; then TARGETS=("${ALL[@]}"); else TARGETS=("$TARGET"); fi
 for t in "${TARGETS[@]}"; do
   [[ " ${ALL[*]} " == *" $t "* ]] || { echo "fuzz.sh: unknown target '$t' (one of: ${ALL[*]} all)" >&2; exit 2; }
 done
-
 command -v clang++ >/dev/null || { echo "fuzz.sh: clang++ is missing; run scripts/install_deps.sh --fuzz" >&2; exit 2; }
-export CCACHE_DIR=${CCACHE_DIR:-$HOME/.ccache}
-LAUNCHER=()
-command -v ccache >/dev/null && LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
-cmake -S . -B "$BUILD" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
-  -DVDB_ISOFIT_FUZZ=ON -DVDB_ISOFIT_BUILD_TESTS=OFF -DVDB_ISOFIT_BUILD_BENCH=OFF "${LAUNCHER[@]}" >/dev/null
-cmake --build "$BUILD" -j"$(nproc)" --target "${TARGETS[@]/#/fuzz_}"
+# FUZZ_BUILD=0: the targets are built already (e.g. while another build runs in the same tree).
+[ "${FUZZ_BUILD:-1}" = 0 ] || BUILD_DIR="$BUILD" bash scripts/build_asan.sh "${TARGETS[@]/#/fuzz_}"
 
+# The same sanitizer settings as the suite (scripts/sanitize.sh); leaks are findings too.
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1:detect_stack_use_after_return=0:allocator_may_return_null=0"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$PWD/scripts/sanitize.supp"
+export LSAN_OPTIONS="suppressions=$PWD/scripts/sanitize.supp:print_suppressions=0"
 status=0
 for t in "${TARGETS[@]}"; do
   corpus="$BUILD/corpus/$t" artifacts="$BUILD/artifacts/$t/"

@@ -1,23 +1,16 @@
 #!/usr/bin/env bash
 # Build vdb_isofit, its tools and tests with AddressSanitizer + UndefinedBehaviorSanitizer (LeakSanitizer
-# included) at -O1, and run the whole test suite under them. Any report fails the run: UB aborts
-# (-fno-sanitize-recover=all), ASan/LSan exit non-zero. Third-party false positives, if any, are listed with
-# their reason in scripts/sanitize.supp (none today).
+# included) at -O1 (scripts/build_asan.sh: clang, the tree the fuzz targets share), and run the whole test
+# suite under them. Any report fails the run: UB aborts (-fno-sanitize-recover=all), ASan/LSan exit
+# non-zero. Third-party false positives are listed with their reason in scripts/sanitize.supp.
 #   bash scripts/sanitize.sh              # whole suite (the documented command)
-#   bash scripts/sanitize.sh '<ctest -R regex>'   # a subset, e.g. what CI runs when time is short
+#   bash scripts/sanitize.sh '<ctest -R regex>'   # a subset
 # BUILD_DIR (default build-asan) and JOBS (default nproc) can be set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${BUILD_DIR:-build-asan}
 JOBS=${JOBS:-$(nproc)}
-FLAGS="-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all"
-LAUNCHER=()
-command -v ccache >/dev/null && LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
-cmake -S . -B "$BUILD" -DCMAKE_BUILD_TYPE=RelWithDebInfo "${LAUNCHER[@]}" \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="$FLAGS" \
-  -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
-  -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=address,undefined" >/dev/null
-cmake --build "$BUILD" -j"$JOBS"
+BUILD_DIR="$BUILD" JOBS="$JOBS" bash scripts/build_asan.sh
 SUPP="$PWD/scripts/sanitize.supp"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1:detect_stack_use_after_return=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$SUPP"
