@@ -4,6 +4,7 @@
 #include "vdb_isofit/volume.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/leaf_load.h"
 #include "vdb_isofit/printable.h"
 #include "vdb_isofit/vdb_check.h"
 #include "vdb_isofit/iso_value.h"
@@ -118,7 +119,9 @@ template<typename GridT>
 void load_leaves(GridT& grid)
 {
     openvdb::tree::LeafManager<typename GridT::TreeType> leaves(grid.tree());
-    leaves.foreach([](typename GridT::TreeType::LeafNodeType& leaf, size_t) { leaf.buffer().data(); });
+    // load_leaf_buffer, not buffer().data(): a block that fails to decode must not leave the leaf
+    // half-loaded (leaf_load.h: OpenVDB would then free the voxel array as its file record).
+    leaves.foreach([](typename GridT::TreeType::LeafNodeType& leaf, size_t) { load_leaf_buffer(leaf.buffer()); });
 }
 
 std::string describe(const openvdb::GridBase& g)
