@@ -30,7 +30,7 @@ command -v clang++ >/dev/null || { echo "fuzz.sh: clang++ is missing; run script
 # The same sanitizer settings as the suite (scripts/sanitize.sh); leaks are findings too.
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1:detect_stack_use_after_return=0:allocator_may_return_null=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$PWD/scripts/sanitize.supp"
-export LSAN_OPTIONS="suppressions=$PWD/scripts/sanitize.supp:print_suppressions=0"
+export LSAN_OPTIONS="suppressions=$PWD/scripts/lsan.supp:print_suppressions=0"
 status=0
 for t in "${TARGETS[@]}"; do
   corpus="$BUILD/corpus/$t" artifacts="$BUILD/artifacts/$t/"

@@ -14,7 +14,7 @@ BUILD_DIR="$BUILD" JOBS="$JOBS" bash scripts/build_asan.sh
 SUPP="$PWD/scripts/sanitize.supp"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1:detect_stack_use_after_return=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$SUPP"
-export LSAN_OPTIONS="suppressions=$SUPP:print_suppressions=0"
+export LSAN_OPTIONS="suppressions=$PWD/scripts/lsan.supp:print_suppressions=0"
 ARGS=(--test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 1500)
 [ $# -ge 1 ] && ARGS+=(-R "$1")
 ctest "${ARGS[@]}"

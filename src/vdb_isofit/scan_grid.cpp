@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <sstream>
 #include <vector>
 
 namespace vdb_isofit {
@@ -95,6 +96,10 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
         }
     }
     openvdb::math::MapBase::Ptr map;
+    // OpenVDB's maps refuse a determinant below 3e-15 (ArithmeticError, e.g. "Non-zero scale values
+    // required"), which a header's positive but tiny voxel sizes reach (found by the nifti fuzz target:
+    // the exception escaped the reader untyped); that is a corrupt header to the user.
+    try {
     if (axisAligned) {
         map = std::make_shared<openvdb::math::ScaleTranslateMap>(spacing, origin);
     } else {
@@ -116,6 +121,12 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
                              "parallel axes); the header is corrupt");
         map = std::make_shared<openvdb::math::AffineMap>(m);
         info.oblique = true;
+    }
+    } catch (const openvdb::ArithmeticError&) {
+        std::ostringstream os;
+        os << "'" << path << "' has voxel sizes " << spacing[0] << " x " << spacing[1] << " x " << spacing[2]
+           << " too small for a grid transform (their product must reach 3e-15); the header is corrupt";
+        throw InputError(os.str());
     }
 
     const Loader load = loader_for(raw.type);
