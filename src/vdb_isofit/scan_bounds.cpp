@@ -118,7 +118,8 @@ DataLayout meta_layout(const std::string& path, const std::string& head)
             } catch (const std::exception&) {
             }
         } else if (key == "elementdatafile") {
-            if (lower(value) == "local") {
+            // MetaIO takes exactly these spellings as "attached"; any other is a file name ("LoCAL").
+            if (value == "LOCAL" || value == "Local" || value == "local") {
                 d.dataStart = pos;
             } else if (value.rfind("LIST", 0) == 0 || value.find('%') != std::string::npos) {
                 d.folderBound = true;
