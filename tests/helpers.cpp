@@ -147,6 +147,17 @@ TestShape standard_shape(ShapeKind kind, int resolution, double voxelSize)
     return sphere_shape(R);
 }
 
+std::vector<TestShape> coarse_level_shapes(int sphereResolution, double h)
+{
+    std::vector<TestShape> out = {standard_shape(ShapeKind::Sphere, sphereResolution, h),
+                                  standard_shape(ShapeKind::Torus, 32, h),
+                                  standard_shape(ShapeKind::HollowSphere, 32, h), hollow_sphere_shape(12.0, 10.5),
+                                  standard_shape(ShapeKind::Vessel, 32, h)};
+    const char* names[] = {"sphere", "torus", "hollow sphere", "thin shell", "vessel"};
+    for (size_t k = 0; k < out.size(); ++k) out[k].name = names[k];
+    return out;
+}
+
 openvdb::FloatGrid::Ptr make_fog_grid(const TestShape& shape, openvdb::math::Transform::Ptr xform,
                                       float iso, float high, double rampVoxels)
 {

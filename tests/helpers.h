@@ -49,6 +49,11 @@ TestShape blob_shape(unsigned seed, int count, double size);
 /// ~resolution-8 voxels), voxel size `voxelSize`; the vessel's wall is 3 voxels thick.
 TestShape standard_shape(ShapeKind kind, int resolution, double voxelSize = 1.0);
 
+/// What the coarsest level of a 128^3..256^3 volume looks like (the base-mesh stages' test cases), each
+/// with its name: sphere (grid of sphereResolution voxels), torus, hollow sphere and vessel (32 voxels), a
+/// thin shell (wall 1.5 voxels). Voxel size h.
+std::vector<TestShape> coarse_level_shapes(int sphereResolution, double h);
+
 /// Fog volume (GRID_FOG_VOLUME, name "density", background 0) of `shape` with the given transform.
 openvdb::FloatGrid::Ptr make_fog_grid(const TestShape& shape, openvdb::math::Transform::Ptr xform,
                                       float iso = 500.0f, float high = 1000.0f, double rampVoxels = 2.0);

@@ -13,32 +13,22 @@
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
-namespace {
-
-struct Case
-{
-    const char* name;
-    TestShape shape;
-};
-
-} // namespace
-
 TEST_CASE("coarsen_base_mesh keeps topology, stays within its error bound and coarsens", "[coarsen]")
 {
     const double h = 1.0;
-    const Case cases[] = {
-        {"sphere", sphere_shape(14.0)},
-        {"torus with a thin hole", torus_shape(14.0, 12.75)}, // hole radius 1.25 voxels: closed at level 1
-        {"thin shell", hollow_sphere_shape(12.0, 10.5)},
-    };
-    for (const Case& c : cases) {
-        auto phi = make_level_set_grid(c.shape, h);
+    std::vector<TestShape> shapes = {sphere_shape(14.0),
+                                     torus_shape(14.0, 12.75), // hole radius 1.25 voxels: closed at level 1
+                                     hollow_sphere_shape(12.0, 10.5)};
+    shapes[1].name = "torus with a thin hole";
+    shapes[2].name = "thin shell";
+    for (const TestShape& shape : shapes) {
+        auto phi = make_level_set_grid(shape, h);
         Mesh m = extract_base_mesh(*phi);
         decimate(m, {});
         const MeshTopology before = mesh_topology(m);
         CoarsenOptions opt;
         const CoarsenStats st = coarsen_base_mesh(m, *phi, opt);
-        INFO(c.name << ": " << st.trianglesBefore << " -> " << st.trianglesAfter << ", " << st.collapses
+        INFO(shape.name << ": " << st.trianglesBefore << " -> " << st.trianglesAfter << ", " << st.collapses
                     << " collapses, refused link " << st.rejectedLink << " shape " << st.rejectedShape
                     << " error " << st.rejectedError);
         const ValidationReport rep = validate(m); // with geometry: no degenerate or folded triangles
@@ -54,7 +44,7 @@ TEST_CASE("coarsen_base_mesh keeps topology, stays within its error bound and co
         // distance up to interpolation, so allow a small margin over the first-order bound)
         double worst = 0.0;
         for (const Tri& t : m.triangles)
-            worst = std::max(worst, std::abs(c.shape.sdf((m.points[t[0]] + m.points[t[1]] + m.points[t[2]]) / 3.0)));
+            worst = std::max(worst, std::abs(shape.sdf((m.points[t[0]] + m.points[t[1]] + m.points[t[2]]) / 3.0)));
         CHECK(worst <= opt.maxErrorVoxels * h + 0.05 * h);
         // no edge longer than the bound
         double longest = 0.0;

@@ -48,11 +48,6 @@ Mesh octahedron_with_tiny_triangle(double size)
     return m;
 }
 
-struct Case
-{
-    const char* name;
-    TestShape shape;
-};
 
 } // namespace
 
@@ -148,21 +143,14 @@ TEST_CASE("decimate on base meshes of sphere, torus, thin shell keeps topology a
           "[decimate]")
 {
     const double h = 1.0;
-    const Case cases[] = {
-        {"sphere", standard_shape(ShapeKind::Sphere, 32, h)},
-        {"torus", standard_shape(ShapeKind::Torus, 32, h)},
-        {"hollow sphere", standard_shape(ShapeKind::HollowSphere, 32, h)},
-        {"thin shell", hollow_sphere_shape(12.0, 10.5)},
-        {"vessel", standard_shape(ShapeKind::Vessel, 32, h)},
-    };
-    for (const Case& c : cases) {
-        auto phi = make_level_set_grid(c.shape, h);
+    for (const TestShape& shape : coarse_level_shapes(32, h)) {
+        auto phi = make_level_set_grid(shape, h);
         Mesh m = extract_base_mesh(*phi);
         const MeshTopology before = mesh_topology(m);
         DecimateOptions opt;
         opt.voxelSize = h;
         const DecimateStats st = decimate(m, opt);
-        INFO(c.name << ": " << st.trianglesBefore << " -> " << st.trianglesAfter << " (pass1 "
+        INFO(shape.name << ": " << st.trianglesBefore << " -> " << st.trianglesAfter << " (pass1 "
                     << st.pass1Collapses << ", pass2 " << st.pass2Collapses << ", skipped "
                     << st.pass1Skipped << "/" << st.pass2Skipped << ")");
         REQUIRE_NOTHROW(require_valid(m, "decimate"));
@@ -170,7 +158,7 @@ TEST_CASE("decimate on base meshes of sphere, torus, thin shell keeps topology a
         const MeshTopology after = mesh_topology(m);
         CHECK(after.components == before.components);
         CHECK(after.euler == before.euler);
-        CHECK(after.components == c.shape.components);
+        CHECK(after.components == shape.components);
         CHECK(st.trianglesAfter < st.trianglesBefore);
         // every short edge left was one whose collapse was refused
         CHECK(count_short_edges(m, opt.alpha * h) <= st.pass2Skipped);

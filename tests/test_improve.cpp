@@ -17,29 +17,12 @@
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
-namespace {
-
-struct Case
-{
-    const char* name;
-    TestShape shape;
-};
-
-} // namespace
-
 TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coarse meshes", "[improve]")
 {
     // what the coarsest level of a 128^3..256^3 volume looks like: 24^3..32^3 voxels
     const double h = 1.0;
-    const Case cases[] = {
-        {"sphere", standard_shape(ShapeKind::Sphere, 24, h)},
-        {"torus", standard_shape(ShapeKind::Torus, 32, h)},
-        {"hollow sphere", standard_shape(ShapeKind::HollowSphere, 32, h)},
-        {"thin shell", hollow_sphere_shape(12.0, 10.5)},
-        {"vessel", standard_shape(ShapeKind::Vessel, 32, h)},
-    };
-    for (const Case& c : cases) {
-        auto phi = make_level_set_grid(c.shape, h);
+    for (const TestShape& shape : coarse_level_shapes(24, h)) {
+        auto phi = make_level_set_grid(shape, h);
         Mesh m = extract_base_mesh(*phi);
         DecimateOptions dopt;
         dopt.voxelSize = h;
@@ -48,7 +31,7 @@ TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coar
         const MeshStats q0 = mesh_stats(m);
         const ImproveStats st = improve_base_mesh(m, *phi);
         const MeshStats q1 = mesh_stats(m);
-        INFO(c.name << ": min angle mean " << q0.minAngleMeanDegrees << " -> " << q1.minAngleMeanDegrees << ", <30 "
+        INFO(shape.name << ": min angle mean " << q0.minAngleMeanDegrees << " -> " << q1.minAngleMeanDegrees << ", <30 "
                     << q0.shareMinAngleBelow30 << " -> " << q1.shareMinAngleBelow30 << ", valence 6 " << q0.shareValence6 << " -> "
                     << q1.shareValence6 << "; flips " << st.flips << " splits " << st.splits << " collapses "
                     << st.collapses);
@@ -57,7 +40,7 @@ TEST_CASE("improve_base_mesh raises the shape quality and keeps topology on coar
         const MeshTopology after = mesh_topology(m);
         CHECK(after.components == before.components);
         CHECK(after.euler == before.euler);
-        CHECK(after.components == c.shape.components);
+        CHECK(after.components == shape.components);
         CHECK(q1.minAngleMeanDegrees > q0.minAngleMeanDegrees);
         CHECK(q1.shareValence6 > q0.shareValence6);
         CHECK(q1.shareMinAngleBelow30 < q0.shareMinAngleBelow30);
