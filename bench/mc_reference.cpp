@@ -13,7 +13,8 @@
 // one voxel (the background value there, so that a surface touching the box closes as volumeToMesh closes it),
 // float32 little-endian, x fastest, and FILE.raw.json with dims, origin (world position of the first value),
 // spacing and iso: the input of the primal marching-cubes reference (bench/primal_mc.py, VTK's flying edges).
-// Refused for grids whose transform is not an axis-aligned scale and translation.
+// FILE.raw.json also has "axes": the world step of one index step along x, y and z (the transform's linear
+// part, so oblique and sheared grids work). Refused for grids whose transform is not linear (frustum).
 // Exit status 0; 2 usage; 1 other errors (one line on stderr).
 #include "cli_args.h"
 
@@ -52,16 +53,11 @@ template <typename GridT>
 void write_dense(const GridT& grid, double iso, const std::string& path)
 {
     const openvdb::math::Transform& xf = grid.transform();
-    const openvdb::Vec3d o = xf.indexToWorld(openvdb::Vec3d(0.0));
+    // A linear map (scale, rotation, shear, translation) is written as the world step of one index step
+    // along each axis; primal_mc.py meshes in index space and maps the points through it, so oblique scans
+    // (a NIfTI sform kept in the transform) get a primal reference too. A frustum map is not linear.
+    if (!xf.isLinear()) throw std::runtime_error("--dense needs a linear (affine) transform");
     const openvdb::Vec3d sp = grid.voxelSize();
-    for (int a = 0; a < 3; ++a) {
-        openvdb::Vec3d e(0.0);
-        e[a] = 1.0;
-        const openvdb::Vec3d d = xf.indexToWorld(e) - o;
-        for (int b = 0; b < 3; ++b)
-            if (b != a && std::abs(d[b]) > 1e-9 * sp[a])
-                throw std::runtime_error("--dense needs an axis-aligned transform (scale and translation only)");
-    }
     openvdb::CoordBBox box = grid.evalActiveVoxelBoundingBox();
     if (box.empty()) throw std::runtime_error("--dense: the grid has no active voxels");
     box.expand(1);
@@ -82,10 +78,17 @@ void write_dense(const GridT& grid, double iso, const std::string& path)
     std::rename(tmp.c_str(), path.c_str());
     const openvdb::Vec3d origin = xf.indexToWorld(box.min());
     std::ofstream js(path + ".json");
-    js.precision(12);
+    js.precision(17);
     js << "{\"dims\": [" << dim.x() << ", " << dim.y() << ", " << dim.z() << "], \"origin\": [" << origin[0]
        << ", " << origin[1] << ", " << origin[2] << "], \"spacing\": [" << sp[0] << ", " << sp[1] << ", " << sp[2]
-       << "], \"iso\": " << iso << ", \"level_set\": "
+       << "], \"axes\": [";
+    for (int a = 0; a < 3; ++a) {
+        openvdb::Vec3d e = box.min().asVec3d();
+        e[a] += 1.0;
+        const openvdb::Vec3d d = xf.indexToWorld(e) - origin;
+        js << (a ? ", " : "") << "[" << d[0] << ", " << d[1] << ", " << d[2] << "]";
+    }
+    js << "], \"iso\": " << iso << ", \"level_set\": "
        << (grid.getGridClass() == openvdb::GRID_LEVEL_SET ? "true" : "false") << "}\n";
     if (!js) throw std::runtime_error("cannot write '" + path + ".json'");
 }

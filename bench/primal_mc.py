@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """The primal marching-cubes reference (issue 8): VTK's vtkFlyingEdges3D on the dense block that
-`mc_reference INPUT.vdb --dense FILE.raw` writes. Every vertex lies on a voxel edge, at the linear
+`mc_reference INPUT.vdb --dense FILE.raw` writes (axis-aligned grids directly in world space; rotated or
+sheared ones in index space, the points then mapped through the grid's affine map). Every vertex lies on a voxel edge, at the linear
 interpolation of the two samples (the paper's Table 1 compares against this kind of mesh), where OpenVDB's
 volumeToMesh is a dual mesher whose vertices sit inside the cells.
 
@@ -47,8 +48,18 @@ def main():
     reader.SetDataByteOrderToLittleEndian()
     reader.SetNumberOfScalarComponents(1)
     reader.SetDataExtent(0, nx - 1, 0, ny - 1, 0, nz - 1)
-    reader.SetDataSpacing(*meta["spacing"])
-    reader.SetDataOrigin(*meta["origin"])
+    axes = meta.get("axes")
+    oblique = axes is not None and any(abs(axes[a][b]) > 1e-9 * max(map(abs, axes[a]))
+                                       for a in range(3) for b in range(3) if a != b)
+    if oblique:
+        # A rotated or sheared grid: mesh in index space (spacing 1, origin 0) and map the points through
+        # world = origin + i * axes[0] + j * axes[1] + k * axes[2] below. The map is affine, so a vertex
+        # on a voxel edge stays on that edge at the same interpolation weight.
+        reader.SetDataSpacing(1.0, 1.0, 1.0)
+        reader.SetDataOrigin(0.0, 0.0, 0.0)
+    else:
+        reader.SetDataSpacing(*meta["spacing"])
+        reader.SetDataOrigin(*meta["origin"])
     reader.Update()
     t1 = time.time()
     fe = vtkFlyingEdges3D()
@@ -59,6 +70,21 @@ def main():
     fe.ComputeScalarsOff()
     fe.Update()
     poly = fe.GetOutput()
+    if oblique:
+        from vtkmodules.vtkCommonTransforms import vtkTransform
+        from vtkmodules.vtkFiltersGeneral import vtkTransformPolyDataFilter
+        o = meta["origin"]
+        m = [axes[0][0], axes[1][0], axes[2][0], o[0],
+             axes[0][1], axes[1][1], axes[2][1], o[1],
+             axes[0][2], axes[1][2], axes[2][2], o[2],
+             0.0, 0.0, 0.0, 1.0]
+        xf = vtkTransform()
+        xf.SetMatrix(m)
+        tf = vtkTransformPolyDataFilter()
+        tf.SetInputData(poly)
+        tf.SetTransform(xf)
+        tf.Update()
+        poly = tf.GetOutput()
     t2 = time.time()
     tris = poly.GetNumberOfPolys()
     if tris == 0:
