@@ -11,6 +11,7 @@
 #include "vdb_isofit/volume.h"
 
 #include <catch2/catch.hpp>
+#include <openvdb/math/Proximity.h>
 #include <tbb/global_control.h>
 
 #include <cmath>
@@ -197,7 +198,11 @@ TEST_CASE("base map: every fine vertex over a base triangle that faces its way, 
         for (const Vec3& p : map.base.points) {
             double d = std::numeric_limits<double>::infinity();
             for (const Tri& t : fine.triangles)
-                d = std::min(d, (closest_point_on_triangle(p, fine.points[t[0]], fine.points[t[1]], fine.points[t[2]]) - p).length());
+                {
+                Vec3 uvw;
+                d = std::min(d, (openvdb::math::closestPointOnTriangleToPoint(fine.points[t[0]], fine.points[t[1]],
+                                                                              fine.points[t[2]], p, uvw) - p).length());
+            }
             off = std::max(off, d);
         }
         CHECK(off <= 1e-9 * h);

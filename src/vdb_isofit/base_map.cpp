@@ -6,6 +6,9 @@
 #include "vdb_isofit/base_map.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/mesh_edit.h"
+
+#include <openvdb/math/Proximity.h>
 
 #include <algorithm>
 #include <chrono>
@@ -16,42 +19,16 @@
 
 namespace vdb_isofit {
 
-Vec3 closest_point_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c,
-                               std::array<double, 3>* bary)
+namespace {
+
+/// Closest point to p on triangle (a, b, c): OpenVDB's (Ericson's regions), without the barycentric output.
+inline Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c)
 {
-    auto out = [&](double u, double v, double w) {
-        if (bary) *bary = {u, v, w};
-        return a * u + b * v + c * w;
-    };
-    const Vec3 ab = b - a, ac = c - a, ap = p - a;
-    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-    if (d1 <= 0 && d2 <= 0) return out(1, 0, 0);
-    const Vec3 bp = p - b;
-    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-    if (d3 >= 0 && d4 <= d3) return out(0, 1, 0);
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) {
-        const double v = d1 / (d1 - d3);
-        return out(1 - v, v, 0);
-    }
-    const Vec3 cp = p - c;
-    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-    if (d6 >= 0 && d5 <= d6) return out(0, 0, 1);
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) {
-        const double w = d2 / (d2 - d6);
-        return out(1 - w, 0, w);
-    }
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return out(0, 1 - w, w);
-    }
-    const double den = va + vb + vc;
-    if (!(std::abs(den) > 0)) return out(1, 0, 0); // degenerate triangle: its first corner
-    const double v = vb / den, w = vc / den;
-    return out(1 - v - w, v, w);
+    Vec3 uvw;
+    return openvdb::math::closestPointOnTriangleToPoint(a, b, c, p, uvw);
 }
+
+} // namespace
 
 Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p, int* fineTriangle)
 {
@@ -63,8 +40,7 @@ Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count,
         for (int k = map.patchOffset[T]; k < map.patchOffset[T + 1]; ++k) {
             const int f = map.patchTris[k];
             const Tri& t = map.fine.triangles[f];
-            const Vec3 q = closest_point_on_triangle(p, map.fine.points[t[0]], map.fine.points[t[1]],
-                                                     map.fine.points[t[2]]);
+            const Vec3 q = closest_on_triangle(p, map.fine.points[t[0]], map.fine.points[t[1]], map.fine.points[t[2]]);
             const double d = (q - p).lengthSqr();
             if (d < best || (d == best && f < bestT)) {
                 best = d;
@@ -78,17 +54,6 @@ Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count,
 }
 
 namespace {
-
-double min_angle_cos_max(const Vec3& a, const Vec3& b, const Vec3& c)
-{
-    // the largest cosine of the three angles = cosine of the smallest angle
-    auto cosAt = [](const Vec3& o, const Vec3& p, const Vec3& q) {
-        const Vec3 u = p - o, v = q - o;
-        const double l = u.length() * v.length();
-        return l > 0 ? u.dot(v) / l : 1.0;
-    };
-    return std::max({cosAt(a, b, c), cosAt(b, c, a), cosAt(c, a, b)});
-}
 
 class Simplifier
 {
@@ -118,6 +83,7 @@ public:
             if (l > 0) n /= l;
         }
         aliveTris = nt;
+        triStamp.assign(nt, 0);
         fineC.resize(nt);
         fineR.resize(nt);
         for (size_t t = 0; t < nt; ++t) {
@@ -159,8 +125,44 @@ public:
         return false;
     }
 
+    /// The point nearest to x of the fine triangles around the fine vertices `verts` (duplicates allowed).
+    /// Each fine triangle is tested once; the 1-ring of the vertex nearest to x goes first, so that the
+    /// bounding-sphere test skips the closest-point computation of nearly all the others (same answer as a
+    /// plain scan but for exact ties).
+    Vec3 nearestOnFine(const Vec3& x, const std::vector<int>& verts)
+    {
+        int nearest = verts[0];
+        double bestV = std::numeric_limits<double>::infinity();
+        for (int f : verts) {
+            const double d = (P0[f] - x).lengthSqr();
+            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
+        }
+        ++stamp;
+        double best = std::numeric_limits<double>::infinity(), bound = best;
+        Vec3 q = x;
+        auto test = [&](int ft) {
+            if (triStamp[ft] == stamp) return;
+            triStamp[ft] = stamp;
+            const double lower = (x - fineC[ft]).lengthSqr(), r = fineR[ft];
+            if (lower > r * r && lower >= (bound + r) * (bound + r)) return; // the sphere lies beyond best
+            const Tri& ct = fineTris[ft];
+            const Vec3 y = closest_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
+            const double dd = (y - x).lengthSqr();
+            if (dd < best) {
+                best = dd;
+                bound = std::sqrt(dd);
+                q = y;
+            }
+        };
+        for (int ft : fineVT[nearest]) test(ft);
+        for (int f : verts)
+            for (int ft : fineVT[f]) test(ft);
+        return q;
+    }
+
     /// A point of the fine surface near x (a point on edge (u, v)): the nearest on the fine triangles around
-    /// the fine vertex nearest to x among u, v and those over the edge's two triangles.
+    /// the fine vertex nearest to x among u, v and those over the edge's two triangles (the fine mesh is a
+    /// marching-cubes mesh, near x on the scale of a voxel: its 2-ring holds the nearest point).
     Vec3 fineNear(int u, int v, const Vec3& x)
     {
         cand.clear();
@@ -170,32 +172,96 @@ public:
             const Tri& c = T[t];
             if (c[0] == v || c[1] == v || c[2] == v) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
         }
-        // the fine vertex nearest to x, then the nearest point on the fine triangles of its 2-ring (the fine
-        // mesh is a marching-cubes mesh, near x on the scale of a voxel)
         int nearest = cand[0];
         double bestV = std::numeric_limits<double>::infinity();
         for (int f : cand) {
             const double d = (P0[f] - x).lengthSqr();
             if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
         }
-        double best = std::numeric_limits<double>::infinity();
-        Vec3 q = x;
-        for (int ft0 : fineVT[nearest])
-            for (int f : fineTris[ft0])
-                for (int ft : fineVT[f]) {
-                    const double lower = (x - fineC[ft]).length() - fineR[ft]; // bounding sphere: skip far ones
-                    if (lower > 0 && lower * lower >= best) continue;
-                    const Tri& ct = fineTris[ft];
-                    const Vec3 y = closest_point_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
-                    const double dd = (y - x).lengthSqr();
-                    if (dd < best) { best = dd; q = y; }
-                }
-        return q;
+        ring.clear();
+        for (int ft : fineVT[nearest]) ring.insert(ring.end(), fineTris[ft].begin(), fineTris[ft].end());
+        return nearestOnFine(x, ring);
     }
 
-    /// Try the collapse of edge (u, v) into v (u removed), v moved to *x when x is given (a full-edge
-    /// collapse), else kept where it is (a half-edge collapse). All checks before the edit.
-    bool collapse(int u, int v, const Vec3* x = nullptr)
+    /// The triangles an edit creates or changes, as candidates for the fine vertices over them: base
+    /// triangle index, corners, unit normal and bounding sphere.
+    struct Fan
+    {
+        std::vector<int> tri;
+        std::vector<std::array<Vec3, 3>> corner;
+        std::vector<Vec3> n, c;
+        std::vector<double> r;
+        void clear()
+        {
+            tri.clear();
+            corner.clear();
+            n.clear();
+            c.clear();
+            r.clear();
+        }
+        void add(int t, const Vec3& a, const Vec3& b, const Vec3& d, const Vec3& unitNormal)
+        {
+            tri.push_back(t);
+            corner.push_back({a, b, d});
+            n.push_back(unitNormal);
+            const Vec3 m = (a + b + d) / 3.0;
+            c.push_back(m);
+            r.push_back(std::sqrt(std::max({(a - m).lengthSqr(), (b - m).lengthSqr(), (d - m).lengthSqr()})));
+        }
+        size_t size() const { return tri.size(); }
+    };
+
+    /// The map of an edit (collapse, flip, smoothing move): each fine vertex of `cand` goes to the nearest
+    /// triangle of `fan` whose normal is within the normal bound of its own (ties: the lower index in fan).
+    /// Its present base triangle is tried first: it is usually the nearest, and the bounding-sphere test then
+    /// skips most others. Fills `assign`; false (nothing changed) when a vertex finds none within
+    /// maxErrorVoxels.
+    bool assignFine(const Fan& fan, double& farthest)
+    {
+        assign.resize(cand.size());
+        farthest = 0.0;
+        const int m = int(fan.size());
+        for (size_t i = 0; i < cand.size(); ++i) {
+            const int y = cand[i];
+            double best = std::numeric_limits<double>::infinity();
+            int bestK = -1;
+            int first = -1;
+            for (int k = 0; k < m && first < 0; ++k)
+                if (fan.tri[k] == fineFace[y]) first = k;
+            for (int j = first < 0 ? 0 : -1; j < m; ++j) {
+                const int k = j < 0 ? first : j;
+                if (j >= 0 && k == first) continue;
+                if (fineN[y].dot(fan.n[k]) < cosNormal) continue;
+                const double lower = (P0[y] - fan.c[k]).length() - fan.r[k];
+                if (lower > 0 && lower * lower > std::min(best, maxErr2 * (1 + 1e-9))) continue;
+                const auto& q = fan.corner[k];
+                const double d = (closest_on_triangle(P0[y], q[0], q[1], q[2]) - P0[y]).lengthSqr();
+                if (d < best || (d == best && k < bestK)) {
+                    best = d;
+                    bestK = k;
+                }
+            }
+            if (bestK < 0 || best > maxErr2) return false;
+            assign[i] = fan.tri[bestK];
+            farthest = std::max(farthest, best);
+        }
+        return true;
+    }
+
+    /// Apply assignFine()'s result (the lists of the edited triangles must have been cleared).
+    void commitAssign(double farthest)
+    {
+        maxAssigned2 = std::max(maxAssigned2, farthest);
+        for (size_t i = 0; i < cand.size(); ++i) {
+            faceVerts[assign[i]].push_back(cand[i]);
+            fineFace[cand[i]] = assign[i];
+        }
+    }
+
+    /// The link condition of edge (u, v) (it has two triangles; the endpoints share exactly the two opposite
+    /// vertices, each of valence > 3) and the valence bound of the merged vertex: the same for the full-edge
+    /// and both half-edge collapses, so checked once per edge.
+    bool linkOk(int u, int v)
     {
         // the two triangles of the edge and their opposite vertices
         int shared = 0;
@@ -220,11 +286,18 @@ public:
             ++stats.rejectedLink;
             return false;
         }
+        return true;
+    }
+
+    /// Try the collapse of edge (u, v) into v (u removed), v moved to *x when x is given (a full-edge
+    /// collapse), else kept where it is (a half-edge collapse). All checks but linkOk() before the edit.
+    bool collapse(int u, int v, const Vec3* x = nullptr)
+    {
         const Vec3 pv = x ? *x : P[v];
         // the triangles that keep living, u replaced by v, with v at pv
         mod.clear();
         modTri.clear();
-        modN.clear();
+        fan.clear();
         for (int w : {u, v}) {
             if (w == v && !x) break; // v's own triangles do not change in a half-edge collapse
             for (int t : vt[w]) {
@@ -241,8 +314,8 @@ public:
                 const double ln = nn.length(), lo = no.length();
                 bool ok = ln * ln > minArea2 && nn.dot(no) > cosTurn * ln * lo;
                 if (ok) {
-                    const double cNew = min_angle_cos_max(pos(n[0]), pos(n[1]), pos(n[2]));
-                    const double cOld = min_angle_cos_max(P[c[0]], P[c[1]], P[c[2]]);
+                    const double cNew = detail::tri_min_angle_cos(pos(n[0]), pos(n[1]), pos(n[2]));
+                    const double cOld = detail::tri_min_angle_cos(P[c[0]], P[c[1]], P[c[2]]);
                     ok = cNew <= std::max(cosMinAngle, cOld) + 1e-12;
                 }
                 if (ok)
@@ -256,7 +329,7 @@ public:
                 }
                 mod.push_back(t);
                 modTri.push_back(n);
-                modN.push_back(ln > 0 ? nn / ln : nn);
+                fan.add(t, pos(n[0]), pos(n[1]), pos(n[2]), nn / ln);
             }
         }
         // the map: u (and v when it moves) and every fine vertex over the changed fans go to the nearest new
@@ -265,57 +338,19 @@ public:
         cand.clear();
         if (fineFace[u] < 0) cand.push_back(u);
         if (x && fineFace[v] < 0) cand.push_back(v);
-        for (int w : {u, v}) {
-            if (w == v && !x) break;
-            for (int t : vt[w]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
-        }
-        assign.resize(cand.size());
-        // bounding spheres of the new triangles: most are too far from a fine vertex to be its nearest, and
-        // the sphere test skips their closest-point computation
-        modC.resize(mod.size());
-        modR.resize(mod.size());
-        for (size_t k = 0; k < mod.size(); ++k) {
-            const Tri& n = modTri[k];
-            const Vec3& a = n[0] == v ? pv : P[n[0]];
-            const Vec3& b = n[1] == v ? pv : P[n[1]];
-            const Vec3& c = n[2] == v ? pv : P[n[2]];
-            modC[k] = (a + b + c) / 3.0;
-            modR[k] = std::sqrt(std::max({(a - modC[k]).lengthSqr(), (b - modC[k]).lengthSqr(), (c - modC[k]).lengthSqr()}));
-        }
+        // (the edge's two triangles are in both fans: their fine vertices are listed once, else each full-edge
+        // collapse would double them in the lists)
+        for (int t : vt[u]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        if (x)
+            for (int t : vt[v]) {
+                const Tri& c = T[t];
+                if (c[0] != u && c[1] != u && c[2] != u) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+            }
         double farthest = 0.0;
-        for (size_t i = 0; i < cand.size(); ++i) {
-            const int y = cand[i];
-            double best = std::numeric_limits<double>::infinity();
-            int bestK = -1;
-            // the new form of the vertex's old triangle first: it is usually the nearest, and then the sphere
-            // test skips most of the others (ties go to the lowest k, as in a plain scan)
-            int first = -1;
-            for (size_t k = 0; k < mod.size() && first < 0; ++k)
-                if (mod[k] == fineFace[y]) first = int(k);
-            for (int j = first < 0 ? 0 : -1; j < int(mod.size()); ++j) {
-                const int k = j < 0 ? first : j;
-                if (j >= 0 && k == first) continue;
-                if (fineN[y].dot(modN[k]) < cosNormal) continue;
-                const double lower = (P0[y] - modC[k]).length() - modR[k];
-                if (lower > 0 && lower * lower > std::min(best, maxErr2 * (1 + 1e-9))) continue;
-                const Tri& n = modTri[k];
-                const Vec3& a = n[0] == v ? pv : P[n[0]];
-                const Vec3& b = n[1] == v ? pv : P[n[1]];
-                const Vec3& c = n[2] == v ? pv : P[n[2]];
-                const double d = (closest_point_on_triangle(P0[y], a, b, c) - P0[y]).lengthSqr();
-                if (d < best || (d == best && k < bestK)) {
-                    best = d;
-                    bestK = k;
-                }
-            }
-            if (bestK < 0 || best > maxErr2) {
-                ++stats.rejectedMap;
-                return false;
-            }
-            assign[i] = mod[bestK];
-            farthest = std::max(farthest, best);
+        if (!assignFine(fan, farthest)) {
+            ++stats.rejectedMap;
+            return false;
         }
-        maxAssigned2 = std::max(maxAssigned2, farthest);
         // apply
         for (int w : {u, v}) {
             if (w == v && !x) break;
@@ -338,10 +373,7 @@ public:
         vt[u].clear();
         vertAlive[u] = 0;
         P[v] = pv;
-        for (size_t i = 0; i < cand.size(); ++i) {
-            faceVerts[assign[i]].push_back(cand[i]);
-            fineFace[cand[i]] = assign[i];
-        }
+        commitAssign(farthest);
         ++stats.collapses;
         return true;
     }
@@ -349,15 +381,10 @@ public:
     /// Flip edge (u, v) when it lowers the valence deviation, keeps shapes and the map (base_map.h).
     bool flip(int u, int v)
     {
-        int t0 = -1, t1 = -1, a = -1, b = -1;
-        for (int t : vt[u]) {
-            const Tri& c = T[t];
-            for (int i = 0; i < 3; ++i) {
-                if (c[i] == u && c[(i + 1) % 3] == v) { t0 = t; a = c[(i + 2) % 3]; }
-                if (c[i] == v && c[(i + 1) % 3] == u) { t1 = t; b = c[(i + 2) % 3]; }
-            }
-        }
-        if (t0 < 0 || t1 < 0 || a == b || vt[u].size() <= 3 || vt[v].size() <= 3 || hasEdge(a, b)) return false;
+        int t0 = -1, t1 = -1;
+        if (!detail::edge_triangles(vt, T, u, v, t0, t1)) return false;
+        const int a = T[t0][0] + T[t0][1] + T[t0][2] - u - v, b = T[t1][0] + T[t1][1] + T[t1][2] - u - v;
+        if (a == b || vt[u].size() <= 3 || vt[v].size() <= 3 || hasEdge(a, b)) return false;
         auto dev = [](int x) { return (x - 6) * (x - 6); };
         const int vu = int(vt[u].size()), vv = int(vt[v].size()), va = int(vt[a].size()), vb = int(vt[b].size());
         const int before = dev(vu) + dev(vv) + dev(va) + dev(vb);
@@ -372,31 +399,17 @@ public:
         // nearly flat edges only, and the new pair must agree with the old pair
         const double cosFlat = std::cos(30.0 * M_PI / 180.0);
         if (o0.dot(o1) < cosFlat * o0.length() * o1.length() || m0.dot(m1) < cosFlat * lm0 * lm1) return false;
-        const double cOld = std::max(min_angle_cos_max(P[u], P[v], P[a]), min_angle_cos_max(P[v], P[u], P[b]));
-        const double cNew = std::max(min_angle_cos_max(P[u], P[b], P[a]), min_angle_cos_max(P[v], P[a], P[b]));
+        const double cOld = std::max(detail::tri_min_angle_cos(P[u], P[v], P[a]), detail::tri_min_angle_cos(P[v], P[u], P[b]));
+        const double cNew = std::max(detail::tri_min_angle_cos(P[u], P[b], P[a]), detail::tri_min_angle_cos(P[v], P[a], P[b]));
         if (cNew > std::max(cOld, std::cos(20.0 * M_PI / 180.0))) return false;
-        const Vec3 mn[2] = {m0 / lm0, m1 / lm1};
-        const Tri* nt[2] = {&n0, &n1};
-        double farthest = 0.0;
+        fan.clear();
+        fan.add(t0, P[n0[0]], P[n0[1]], P[n0[2]], m0 / lm0);
+        fan.add(t1, P[n1[0]], P[n1[1]], P[n1[2]], m1 / lm1);
         cand.clear();
         cand.insert(cand.end(), faceVerts[t0].begin(), faceVerts[t0].end());
         cand.insert(cand.end(), faceVerts[t1].begin(), faceVerts[t1].end());
-        assign.resize(cand.size());
-        for (size_t i = 0; i < cand.size(); ++i) {
-            const int x = cand[i];
-            double best = std::numeric_limits<double>::infinity();
-            int bestK = -1;
-            for (int k = 0; k < 2; ++k) {
-                if (fineN[x].dot(mn[k]) < cosNormal) continue;
-                const Tri& n = *nt[k];
-                const double d = (closest_point_on_triangle(P0[x], P[n[0]], P[n[1]], P[n[2]]) - P0[x]).lengthSqr();
-                if (d < best) { best = d; bestK = k; }
-            }
-            if (bestK < 0 || best > maxErr2) return false;
-            assign[i] = bestK == 0 ? t0 : t1;
-            farthest = std::max(farthest, best);
-        }
-        maxAssigned2 = std::max(maxAssigned2, farthest);
+        double farthest = 0.0;
+        if (!assignFine(fan, farthest)) return false;
         faceVerts[t0].clear();
         faceVerts[t1].clear();
         T[t0] = n0;
@@ -405,10 +418,7 @@ public:
         vt[v].erase(std::find(vt[v].begin(), vt[v].end(), t0));
         vt[a].push_back(t1);
         vt[b].push_back(t0);
-        for (size_t i = 0; i < cand.size(); ++i) {
-            faceVerts[assign[i]].push_back(cand[i]);
-            fineFace[cand[i]] = assign[i];
-        }
+        commitAssign(farthest);
         ++stats.flips;
         return true;
     }
@@ -433,17 +443,9 @@ public:
         cand.clear();
         if (fineFace[v] < 0) cand.push_back(v); // else it is in a list already (moved before)
         for (int t : vt[v]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
-        double best = std::numeric_limits<double>::infinity();
-        Vec3 q = x;
-        for (int f : cand)
-            for (int ft : fineVT[f]) {
-                const Tri& ct = fineTris[ft];
-                const Vec3 y = closest_point_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
-                const double dd = (y - x).lengthSqr();
-                if (dd < best) { best = dd; q = y; }
-            }
+        const Vec3 q = nearestOnFine(x, cand);
         double oldWorst = -1.0, newWorst = -1.0; // largest cosine = smallest angle
-        modN.clear();
+        fan.clear();
         for (int t : vt[v]) {
             const Tri& ct = T[t];
             Vec3 a[3];
@@ -452,36 +454,16 @@ public:
             const Vec3 no = normal(t);
             const double l1 = nn.length(), l0 = no.length();
             if (!(l1 * l1 > minArea2) || nn.dot(no) < cosTurn * l1 * l0) return false;
-            oldWorst = std::max(oldWorst, min_angle_cos_max(P[ct[0]], P[ct[1]], P[ct[2]]));
-            newWorst = std::max(newWorst, min_angle_cos_max(a[0], a[1], a[2]));
-            modN.push_back(nn / l1);
+            oldWorst = std::max(oldWorst, detail::tri_min_angle_cos(P[ct[0]], P[ct[1]], P[ct[2]]));
+            newWorst = std::max(newWorst, detail::tri_min_angle_cos(a[0], a[1], a[2]));
+            fan.add(t, a[0], a[1], a[2], nn / l1);
         }
         if (newWorst >= oldWorst) return false;
-        assign.resize(cand.size());
         double farthest = 0.0;
-        for (size_t i = 0; i < cand.size(); ++i) {
-            const int f = cand[i];
-            double bd = std::numeric_limits<double>::infinity();
-            int bk = -1;
-            for (size_t k = 0; k < vt[v].size(); ++k) {
-                if (fineN[f].dot(modN[k]) < cosNormal) continue;
-                const Tri& ct = T[vt[v][k]];
-                Vec3 a[3];
-                for (int j = 0; j < 3; ++j) a[j] = ct[j] == v ? q : P[ct[j]];
-                const double dd = (closest_point_on_triangle(P0[f], a[0], a[1], a[2]) - P0[f]).lengthSqr();
-                if (dd < bd) { bd = dd; bk = int(k); }
-            }
-            if (bk < 0 || bd > maxErr2) return false;
-            assign[i] = vt[v][bk];
-            farthest = std::max(farthest, bd);
-        }
-        maxAssigned2 = std::max(maxAssigned2, farthest);
+        if (!assignFine(fan, farthest)) return false;
         for (int t : vt[v]) faceVerts[t].clear();
         P[v] = q;
-        for (size_t i = 0; i < cand.size(); ++i) {
-            faceVerts[assign[i]].push_back(cand[i]);
-            fineFace[cand[i]] = assign[i];
-        }
+        commitAssign(farthest);
         ++stats.smoothed;
         return true;
     }
@@ -491,30 +473,32 @@ public:
         using Entry = std::tuple<double, int, int>;
         for (int pass = 0; pass < opt.passes && aliveTris > target; ++pass) {
             const size_t before = stats.collapses;
-            std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q;
+            std::vector<Entry> edges;
+            edges.reserve(3 * aliveTris / 2);
             for (size_t t = 0; t < T.size(); ++t) {
                 if (!triAlive[t]) continue;
                 for (int i = 0; i < 3; ++i) {
                     const int a = T[t][i], b = T[t][(i + 1) % 3];
-                    if (a < b) q.emplace((P[a] - P[b]).lengthSqr(), a, b);
+                    if (a < b) edges.emplace_back((P[a] - P[b]).lengthSqr(), a, b);
                 }
             }
+            // keys are unique (the vertex pair), so the pop order does not depend on the heap's layout;
+            // heapify in O(E) rather than E pushes
+            std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q(std::greater<Entry>(), std::move(edges));
             while (!q.empty() && aliveTris > target) {
                 const auto [len, a, b] = q.top();
                 q.pop();
                 if (!vertAlive[a] || !vertAlive[b] || !hasEdge(a, b)) continue;
+                if (!linkOk(b, a)) continue;
                 int kept = -1;
-                const size_t link0 = stats.rejectedLink;
                 if (opt.fullEdgeCollapses) {
                     // the midpoint keeps both fans' shapes better than either end; on the fine surface so the
                     // base vertex stays on it
                     const Vec3 x = fineNear(a, b, (P[a] + P[b]) * 0.5);
                     if (collapse(b, a, &x)) kept = a;
                 }
-                // the link condition and the valence bound are the same for all three collapses of the edge
-                const auto linkRefused = [&] { return stats.rejectedLink != link0; };
-                if (kept < 0 && !linkRefused() && collapse(b, a)) kept = a;
-                if (kept < 0 && !linkRefused() && collapse(a, b)) kept = b;
+                if (kept < 0 && collapse(b, a)) kept = a;
+                if (kept < 0 && collapse(a, b)) kept = b;
                 if (kept < 0) continue;
                 neighbours(kept, nv);
                 for (int w : nv) q.emplace((P[kept] - P[w]).lengthSqr(), std::min(kept, w), std::max(kept, w));
@@ -559,10 +543,11 @@ private:
     const BaseMapOptions& opt;
     BaseMapStats& stats;
     double maxEdge2 = 0, maxErr2 = 0, cosNormal = 0, cosTurn = 0, cosMinAngle = 0, minArea2 = 0;
-    std::vector<int> nu, nv, common, mod, cand, assign;
+    std::vector<int> nu, nv, common, mod, cand, assign, ring;
     std::vector<Tri> modTri;
-    std::vector<Vec3> modN, modC;
-    std::vector<double> modR;
+    Fan fan;
+    std::vector<unsigned> triStamp; ///< per fine triangle: the nearestOnFine() call that tested it last
+    unsigned stamp = 0;
 };
 
 } // namespace
@@ -614,7 +599,9 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
             const int t = s.fineFace[v];
             map.fineFace[v] = tIndex[t];
             const Tri& c = s.T[t];
-            closest_point_on_triangle(fine.points[v], s.P[c[0]], s.P[c[1]], s.P[c[2]], &map.fineBary[v]);
+            Vec3 uvw;
+            openvdb::math::closestPointOnTriangleToPoint(s.P[c[0]], s.P[c[1]], s.P[c[2]], fine.points[v], uvw);
+            map.fineBary[v] = {uvw[0], uvw[1], uvw[2]};
         }
     }
     // patches: a fine triangle belongs to the base triangles of its corners (all of a base vertex's fan)

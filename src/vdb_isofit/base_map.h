@@ -26,7 +26,8 @@
 /// Then edge flips towards valence 6 and tangential smoothing of the base vertices on the fine surface
 /// (each kept only when the map stays valid), for the shape of the refined output.
 /// Serial, fixed order (edge length, then vertex indices): deterministic. Cost O(F log F) for the queue plus
-/// about 36 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles).
+/// about 8 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles; measured 10.0M
+/// on the bunny level set, F = 273k, 3406 base triangles).
 
 #include "vdb_isofit/mesh.h"
 
@@ -94,10 +95,5 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& options = {}, Bas
 /// fine triangle it lies in to *fineTriangle when given. Thread-safe (read-only). Cost O(patch triangles).
 Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p,
                         int* fineTriangle = nullptr);
-
-/// Closest point to p on triangle (a, b, c) (Ericson, Real-Time Collision Detection, 5.1.5); bary receives
-/// its barycentric coordinates when given.
-Vec3 closest_point_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c,
-                               std::array<double, 3>* bary = nullptr);
 
 } // namespace vdb_isofit

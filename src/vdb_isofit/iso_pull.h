@@ -1,62 +1,34 @@
 #pragma once
 /// @file iso_pull.h
-/// Sampling of a level's normalized field for the base-mesh stages (improve, coarsen): trilinear phi and
-/// its gradient, the Newton pull-back onto {phi = 0}, and the first-order face-sample error test.
+/// The Newton pull-back onto {phi = 0} and the first-order face-sample error test for the base-mesh stages
+/// (improve, coarsen), on LevelField::Sampler's trilinear phi and gradient.
 /// Internal (namespace detail).
 
+#include "vdb_isofit/field.h"
 #include "vdb_isofit/mesh_edit.h"
 
 #include <openvdb/openvdb.h>
-#include <openvdb/tools/Interpolation.h>
 
 #include <cmath>
 
 namespace vdb_isofit {
 namespace detail {
 
-/// Newton pull-back onto {phi = 0} of trilinear phi: p -= phi g / |g|^2, gradient by central differences
-/// of the trilinear field with a half-voxel step, each step clamped to half a voxel.
+/// Newton pull-back onto {phi = 0} of trilinear phi: p -= phi g / |g|^2, with phi and its analytic gradient
+/// from LevelField::Sampler (field.h), each step clamped to half a voxel. Serial: one puller per thread.
 class IsoPuller
 {
 public:
-    explicit IsoPuller(const openvdb::FloatGrid& grid)
-        : mGrid(grid), mAcc(grid.getConstAccessor()), mVoxel(grid.voxelSize()[0])
-    {
-    }
+    /// `grid` (phi, linear transform, uniform voxels) must outlive the puller.
+    explicit IsoPuller(const openvdb::FloatGrid& grid) : mField(view(grid)), mSampler(mField), mVoxel(mField.voxelSize) {}
+    IsoPuller(const IsoPuller&) = delete;
+    IsoPuller& operator=(const IsoPuller&) = delete;
+
     double voxel() const { return mVoxel; }
     /// Trilinear phi at world point w.
-    double phi(const Vec3& w) const
-    {
-        return openvdb::tools::BoxSampler::sample(mAcc, mGrid.worldToIndex(w));
-    }
-    /// Trilinear phi (the BoxSampler convention: samples at integer index coordinates) and its analytic
-    /// gradient inside the cell, from one fetch of the cell's 8 corners; gradient in world units.
-    double phiAndGradient(const Vec3& w, Vec3& gradWorld) const
-    {
-        const Vec3 p = mGrid.worldToIndex(w);
-        const openvdb::Coord c(int(std::floor(p[0])), int(std::floor(p[1])), int(std::floor(p[2])));
-        const double fx = p[0] - c[0], fy = p[1] - c[1], fz = p[2] - c[2];
-        double v[2][2][2];
-        for (int i = 0; i < 2; ++i)
-            for (int j = 0; j < 2; ++j)
-                for (int k = 0; k < 2; ++k) v[i][j][k] = mAcc.getValue(c.offsetBy(i, j, k));
-        auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
-        double vx[2];
-        // along z first
-        double e[2][2];
-        for (int i = 0; i < 2; ++i)
-            for (int j = 0; j < 2; ++j) e[i][j] = lerp(v[i][j][0], v[i][j][1], fz);
-        for (int i = 0; i < 2; ++i) vx[i] = lerp(e[i][0], e[i][1], fy);
-        const double value = lerp(vx[0], vx[1], fx);
-        const double gx = vx[1] - vx[0];
-        const double gy = lerp(e[0][1] - e[0][0], e[1][1] - e[1][0], fx);
-        double ez[2][2];
-        for (int i = 0; i < 2; ++i)
-            for (int j = 0; j < 2; ++j) ez[i][j] = v[i][j][1] - v[i][j][0];
-        const double gz = lerp(lerp(ez[0][0], ez[0][1], fy), lerp(ez[1][0], ez[1][1], fy), fx);
-        gradWorld = mGrid.transform().baseMap()->applyIJT(Vec3(gx, gy, gz), p);
-        return value;
-    }
+    double phi(const Vec3& w) const { return mSampler.phi(w); }
+    /// Trilinear phi and its gradient (world units) from one stencil fetch.
+    double phiAndGradient(const Vec3& w, Vec3& gradWorld) const { return mSampler.phiAndGradient(w, gradWorld); }
     /// `steps` Newton steps from p (world units); stops early when converged or the gradient vanishes.
     Vec3 pull(Vec3 p, int steps) const
     {
@@ -75,8 +47,17 @@ public:
     }
 
 private:
-    const openvdb::FloatGrid& mGrid;
-    openvdb::FloatGrid::ConstAccessor mAcc;
+    /// A level view of the caller's grid: the pointer shares no ownership (aliasing constructor with an
+    /// empty owner), the caller keeps the grid alive.
+    static LevelField view(const openvdb::FloatGrid& grid)
+    {
+        LevelField f;
+        f.voxelSize = grid.voxelSize()[0];
+        f.phi = openvdb::FloatGrid::ConstPtr(openvdb::FloatGrid::ConstPtr(), &grid);
+        return f;
+    }
+    LevelField mField; // before mSampler, which points to it
+    LevelField::Sampler mSampler;
     double mVoxel;
 };
 

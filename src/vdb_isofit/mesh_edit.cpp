@@ -29,18 +29,6 @@ MeshEditor::MeshEditor(const Mesh& mesh)
         for (int k = 0; k < 3; ++k) vertTris[tris[t][k]].push_back(int(t));
 }
 
-bool MeshEditor::edgeTriangles(int u, int v, int& t0, int& t1) const
-{
-    t0 = t1 = -1;
-    for (int t : vertTris[u]) {
-        const Tri& tri = tris[t];
-        const int i = indexIn(tri, u);
-        if (tri[(i + 1) % 3] == v) t0 = t;
-        if (tri[(i + 2) % 3] == v) t1 = t;
-    }
-    return t0 >= 0 && t1 >= 0;
-}
-
 int MeshEditor::opposite(int t, int u, int v) const
 {
     for (int k = 0; k < 3; ++k)

@@ -13,6 +13,22 @@
 namespace vdb_isofit {
 namespace detail {
 
+/// Triangles of edge (u, v) of a mesh given by its triangles and each vertex's triangle list: t0 holds
+/// u->v, t1 holds v->u (the last found when the edge is not manifold). false when either is missing.
+/// Cost O(valence of u). Shared by MeshEditor and the base map's simplifier (base_map.cpp).
+inline bool edge_triangles(const std::vector<std::vector<int>>& vertTris, const std::vector<Tri>& tris, int u, int v,
+                           int& t0, int& t1)
+{
+    t0 = t1 = -1;
+    for (int t : vertTris[u]) {
+        const Tri& tri = tris[t];
+        const int i = tri[0] == u ? 0 : (tri[1] == u ? 1 : 2);
+        if (tri[(i + 1) % 3] == v) t0 = t;
+        if (tri[(i + 2) % 3] == v) t1 = t;
+    }
+    return t0 >= 0 && t1 >= 0;
+}
+
 /// Local, journaled edit kernel for closed oriented manifold triangle meshes, shared by the base-mesh
 /// repair (base_mesh.cpp), decimate(), improve_base_mesh() and coarsen_base_mesh(). Edits are applied, then checked locally (fans of the
 /// touched vertices are single closed cycles of >= 3 triangles; touched triangles are not degenerate and
@@ -28,7 +44,7 @@ public:
     std::vector<std::vector<int>> vertTris;   ///< alive triangles incident to each vertex
 
     /// Triangles of edge (u,v): t0 holds u->v, t1 holds v->u. false when the edge does not exist.
-    bool edgeTriangles(int u, int v, int& t0, int& t1) const;
+    bool edgeTriangles(int u, int v, int& t0, int& t1) const { return edge_triangles(vertTris, tris, u, v, t0, t1); }
     /// Opposite vertex of edge (u,v) in triangle t.
     int opposite(int t, int u, int v) const;
     std::vector<int> neighbours(int v) const;   ///< sorted unique
