@@ -165,6 +165,7 @@ TEST_CASE("topology path: the same output for 1 and 2 threads", "[topology_fit]"
     CHECK(a.mesh.points == b.mesh.points);
     CHECK(a.mesh.triangles == b.mesh.triangles);
     CHECK(a.baseMesh.triangles == b.baseMesh.triangles);
+    CHECK(a.baseMesh.points == b.baseMesh.points);
 }
 
 TEST_CASE("base map: every fine vertex over a base triangle that faces its way, topology kept", "[topology_fit]")

@@ -9,6 +9,9 @@
 #include "vdb_isofit/mesh_edit.h"
 
 #include <openvdb/math/Proximity.h>
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <chrono>
@@ -83,7 +86,6 @@ public:
             if (l > 0) n /= l;
         }
         aliveTris = nt;
-        triStamp.assign(nt, 0);
         fineC.resize(nt);
         fineR.resize(nt);
         for (size_t t = 0; t < nt; ++t) {
@@ -125,64 +127,6 @@ public:
         return false;
     }
 
-    /// The point nearest to x of the fine triangles around the fine vertices `verts` (duplicates allowed).
-    /// Each fine triangle is tested once; the 1-ring of the vertex nearest to x goes first, so that the
-    /// bounding-sphere test skips the closest-point computation of nearly all the others (same answer as a
-    /// plain scan but for exact ties).
-    Vec3 nearestOnFine(const Vec3& x, const std::vector<int>& verts)
-    {
-        int nearest = verts[0];
-        double bestV = std::numeric_limits<double>::infinity();
-        for (int f : verts) {
-            const double d = (P0[f] - x).lengthSqr();
-            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
-        }
-        ++stamp;
-        double best = std::numeric_limits<double>::infinity(), bound = best;
-        Vec3 q = x;
-        auto test = [&](int ft) {
-            if (triStamp[ft] == stamp) return;
-            triStamp[ft] = stamp;
-            const double lower = (x - fineC[ft]).lengthSqr(), r = fineR[ft];
-            if (lower > r * r && lower >= (bound + r) * (bound + r)) return; // the sphere lies beyond best
-            const Tri& ct = fineTris[ft];
-            const Vec3 y = closest_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
-            const double dd = (y - x).lengthSqr();
-            if (dd < best) {
-                best = dd;
-                bound = std::sqrt(dd);
-                q = y;
-            }
-        };
-        for (int ft : fineVT[nearest]) test(ft);
-        for (int f : verts)
-            for (int ft : fineVT[f]) test(ft);
-        return q;
-    }
-
-    /// A point of the fine surface near x (a point on edge (u, v)): the nearest on the fine triangles around
-    /// the fine vertex nearest to x among u, v and those over the edge's two triangles (the fine mesh is a
-    /// marching-cubes mesh, near x on the scale of a voxel: its 2-ring holds the nearest point).
-    Vec3 fineNear(int u, int v, const Vec3& x)
-    {
-        cand.clear();
-        cand.push_back(u);
-        cand.push_back(v);
-        for (int t : vt[u]) {
-            const Tri& c = T[t];
-            if (c[0] == v || c[1] == v || c[2] == v) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
-        }
-        int nearest = cand[0];
-        double bestV = std::numeric_limits<double>::infinity();
-        for (int f : cand) {
-            const double d = (P0[f] - x).lengthSqr();
-            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
-        }
-        ring.clear();
-        for (int ft : fineVT[nearest]) ring.insert(ring.end(), fineTris[ft].begin(), fineTris[ft].end());
-        return nearestOnFine(x, ring);
-    }
-
     /// The triangles an edit creates or changes, as candidates for the fine vertices over them: base
     /// triangle index, corners, unit normal and bounding sphere.
     struct Fan
@@ -211,12 +155,94 @@ public:
         size_t size() const { return tri.size(); }
     };
 
+    /// Per-thread scratch of the evaluations (a collapse is evaluated read-only, possibly on another
+    /// thread, then applied by the loop in queue order).
+    struct Scratch
+    {
+        std::vector<int> nu, nv, common, near, ring;
+        Fan fan;
+        std::vector<unsigned> triStamp; ///< per fine triangle: the nearestOnFine() call that tested it last
+        unsigned stamp = 0;
+    };
+
+    /// One queue entry's evaluation against the mesh as it was: what to apply, what it read.
+    struct Decision
+    {
+        int a = -1, b = -1;         ///< the edge, a < b
+        int removed = -1, kept = -1; ///< a collapse: removed -> kept, kept moved to pv when moved
+        bool moved = false;
+        Vec3 pv;
+        std::vector<int> mod, cand, assign;
+        std::vector<Tri> modTri;
+        double farthest = 0.0;
+        size_t link = 0, shape = 0, map = 0; ///< refusals counted by this evaluation
+        std::vector<int> region;    ///< base vertices it read: a, b and the vertices of their triangles
+    };
+
+    /// The point nearest to x of the fine triangles around the fine vertices `verts` (duplicates allowed).
+    /// Each fine triangle is tested once; the 1-ring of the vertex nearest to x goes first, so that the
+    /// bounding-sphere test skips the closest-point computation of nearly all the others (same answer as a
+    /// plain scan but for exact ties).
+    Vec3 nearestOnFine(const Vec3& x, const std::vector<int>& verts, Scratch& s) const
+    {
+        int nearest = verts[0];
+        double bestV = std::numeric_limits<double>::infinity();
+        for (int f : verts) {
+            const double d = (P0[f] - x).lengthSqr();
+            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
+        }
+        if (s.triStamp.size() != fineTris.size()) s.triStamp.assign(fineTris.size(), 0);
+        const unsigned stamp = ++s.stamp;
+        double best = std::numeric_limits<double>::infinity(), bound = best;
+        Vec3 q = x;
+        auto test = [&](int ft) {
+            if (s.triStamp[ft] == stamp) return;
+            s.triStamp[ft] = stamp;
+            const double lower = (x - fineC[ft]).lengthSqr(), r = fineR[ft];
+            if (lower > r * r && lower >= (bound + r) * (bound + r)) return; // the sphere lies beyond best
+            const Tri& ct = fineTris[ft];
+            const Vec3 y = closest_on_triangle(x, P0[ct[0]], P0[ct[1]], P0[ct[2]]);
+            const double dd = (y - x).lengthSqr();
+            if (dd < best) {
+                best = dd;
+                bound = std::sqrt(dd);
+                q = y;
+            }
+        };
+        for (int ft : fineVT[nearest]) test(ft);
+        for (int f : verts)
+            for (int ft : fineVT[f]) test(ft);
+        return q;
+    }
+
+    /// A point of the fine surface near x (a point on edge (u, v)): the nearest on the fine triangles around
+    /// the fine vertex nearest to x among u, v and those over the edge's two triangles (the fine mesh is a
+    /// marching-cubes mesh, near x on the scale of a voxel: its 2-ring holds the nearest point).
+    Vec3 fineNear(int u, int v, const Vec3& x, Scratch& s) const
+    {
+        s.near.clear();
+        s.near.push_back(u);
+        s.near.push_back(v);
+        for (int t : vt[u]) {
+            const Tri& c = T[t];
+            if (c[0] == v || c[1] == v || c[2] == v) s.near.insert(s.near.end(), faceVerts[t].begin(), faceVerts[t].end());
+        }
+        int nearest = s.near[0];
+        double bestV = std::numeric_limits<double>::infinity();
+        for (int f : s.near) {
+            const double d = (P0[f] - x).lengthSqr();
+            if (d < bestV || (d == bestV && f < nearest)) { bestV = d; nearest = f; }
+        }
+        s.ring.clear();
+        for (int ft : fineVT[nearest]) s.ring.insert(s.ring.end(), fineTris[ft].begin(), fineTris[ft].end());
+        return nearestOnFine(x, s.ring, s);
+    }
+
     /// The map of an edit (collapse, flip, smoothing move): each fine vertex of `cand` goes to the nearest
     /// triangle of `fan` whose normal is within the normal bound of its own (ties: the lower index in fan).
     /// Its present base triangle is tried first: it is usually the nearest, and the bounding-sphere test then
-    /// skips most others. Fills `assign`; false (nothing changed) when a vertex finds none within
-    /// maxErrorVoxels.
-    bool assignFine(const Fan& fan, double& farthest)
+    /// skips most others. Fills `assign`; false when a vertex finds none within maxErrorVoxels.
+    bool assignFine(const Fan& fan, const std::vector<int>& cand, std::vector<int>& assign, double& farthest) const
     {
         assign.resize(cand.size());
         farthest = 0.0;
@@ -249,7 +275,7 @@ public:
     }
 
     /// Apply assignFine()'s result (the lists of the edited triangles must have been cleared).
-    void commitAssign(double farthest)
+    void commitAssign(const std::vector<int>& cand, const std::vector<int>& assign, double farthest)
     {
         maxAssigned2 = std::max(maxAssigned2, farthest);
         for (size_t i = 0; i < cand.size(); ++i) {
@@ -261,43 +287,32 @@ public:
     /// The link condition of edge (u, v) (it has two triangles; the endpoints share exactly the two opposite
     /// vertices, each of valence > 3) and the valence bound of the merged vertex: the same for the full-edge
     /// and both half-edge collapses, so checked once per edge.
-    bool linkOk(int u, int v)
+    bool linkOk(int u, int v, Scratch& s) const
     {
-        // the two triangles of the edge and their opposite vertices
         int shared = 0;
         for (int t : vt[u])
             for (int c : T[t])
                 if (c == v) ++shared;
-        if (shared != 2) {
-            ++stats.rejectedLink;
-            return false;
-        }
-        neighbours(u, nu);
-        neighbours(v, nv);
-        common.clear();
-        std::set_intersection(nu.begin(), nu.end(), nv.begin(), nv.end(), std::back_inserter(common));
-        // link condition: the endpoints share exactly the two opposite vertices
-        if (common.size() != 2 || vt[common[0]].size() <= 3 || vt[common[1]].size() <= 3) {
-            ++stats.rejectedLink;
-            return false;
-        }
-        const int newValence = int(nu.size() + nv.size()) - 4;
-        if (newValence > opt.maxValence || newValence < 3) {
-            ++stats.rejectedLink;
-            return false;
-        }
-        return true;
+        if (shared != 2) return false;
+        neighbours(u, s.nu);
+        neighbours(v, s.nv);
+        s.common.clear();
+        std::set_intersection(s.nu.begin(), s.nu.end(), s.nv.begin(), s.nv.end(), std::back_inserter(s.common));
+        if (s.common.size() != 2 || vt[s.common[0]].size() <= 3 || vt[s.common[1]].size() <= 3) return false;
+        const int newValence = int(s.nu.size() + s.nv.size()) - 4;
+        return newValence <= opt.maxValence && newValence >= 3;
     }
 
-    /// Try the collapse of edge (u, v) into v (u removed), v moved to *x when x is given (a full-edge
-    /// collapse), else kept where it is (a half-edge collapse). All checks but linkOk() before the edit.
-    bool collapse(int u, int v, const Vec3* x = nullptr)
+    /// Check the collapse of edge (u, v) into v (u removed), v moved to *x when x is given (a full-edge
+    /// collapse), else kept where it is (a half-edge collapse), against everything but linkOk(); on success
+    /// d holds the edit (mod, modTri) and its map (cand, assign). Read-only.
+    bool tryCollapse(int u, int v, const Vec3* x, Scratch& s, Decision& d) const
     {
         const Vec3 pv = x ? *x : P[v];
         // the triangles that keep living, u replaced by v, with v at pv
-        mod.clear();
-        modTri.clear();
-        fan.clear();
+        d.mod.clear();
+        d.modTri.clear();
+        s.fan.clear();
         for (int w : {u, v}) {
             if (w == v && !x) break; // v's own triangles do not change in a half-edge collapse
             for (int t : vt[w]) {
@@ -324,36 +339,75 @@ public:
                             ok = ok && (pos(n[(i + 1) % 3]) - pv).lengthSqr() <= maxEdge2 &&
                                  (pos(n[(i + 2) % 3]) - pv).lengthSqr() <= maxEdge2;
                 if (!ok) {
-                    ++stats.rejectedShape;
+                    ++d.shape;
                     return false;
                 }
-                mod.push_back(t);
-                modTri.push_back(n);
-                fan.add(t, pos(n[0]), pos(n[1]), pos(n[2]), nn / ln);
+                d.mod.push_back(t);
+                d.modTri.push_back(n);
+                s.fan.add(t, pos(n[0]), pos(n[1]), pos(n[2]), nn / ln);
             }
         }
         // the map: u (and v when it moves) and every fine vertex over the changed fans go to the nearest new
         // triangle that faces their way
         // (a base vertex's own fine vertex is in no list until its base vertex moves or goes: fineFace < 0)
-        cand.clear();
-        if (fineFace[u] < 0) cand.push_back(u);
-        if (x && fineFace[v] < 0) cand.push_back(v);
+        d.cand.clear();
+        if (fineFace[u] < 0) d.cand.push_back(u);
+        if (x && fineFace[v] < 0) d.cand.push_back(v);
         // (the edge's two triangles are in both fans: their fine vertices are listed once, else each full-edge
         // collapse would double them in the lists)
-        for (int t : vt[u]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+        for (int t : vt[u]) d.cand.insert(d.cand.end(), faceVerts[t].begin(), faceVerts[t].end());
         if (x)
             for (int t : vt[v]) {
                 const Tri& c = T[t];
-                if (c[0] != u && c[1] != u && c[2] != u) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
+                if (c[0] != u && c[1] != u && c[2] != u) d.cand.insert(d.cand.end(), faceVerts[t].begin(), faceVerts[t].end());
             }
-        double farthest = 0.0;
-        if (!assignFine(fan, farthest)) {
-            ++stats.rejectedMap;
+        if (!assignFine(s.fan, d.cand, d.assign, d.farthest)) {
+            ++d.map;
             return false;
         }
-        // apply
+        d.removed = u;
+        d.kept = v;
+        d.moved = x != nullptr;
+        d.pv = pv;
+        return true;
+    }
+
+    /// Evaluate queue entry (a, b), a < b, against the present mesh, read-only: skipped when an endpoint is
+    /// gone or the edge no longer exists; else the full-edge collapse, then the half-edge ones b -> a and
+    /// a -> b, the first that passes. d.kept < 0 when none does.
+    void evaluate(int a, int b, Scratch& s, Decision& d) const
+    {
+        d.a = a;
+        d.b = b;
+        d.kept = d.removed = -1;
+        d.link = d.shape = d.map = 0;
+        d.region.clear();
+        if (!vertAlive[a] || !vertAlive[b]) return; // a gone vertex stays gone
+        d.region.push_back(a);
+        d.region.push_back(b);
+        if (!hasEdge(a, b)) return;
+        for (int w : {a, b})
+            for (int t : vt[w]) d.region.insert(d.region.end(), T[t].begin(), T[t].end());
+        if (!linkOk(b, a, s)) {
+            ++d.link;
+            return;
+        }
+        if (opt.fullEdgeCollapses) {
+            // the midpoint keeps both fans' shapes better than either end; on the fine surface so the base
+            // vertex stays on it
+            const Vec3 x = fineNear(a, b, (P[a] + P[b]) * 0.5, s);
+            if (tryCollapse(b, a, &x, s, d)) return;
+        }
+        if (tryCollapse(b, a, nullptr, s, d)) return;
+        tryCollapse(a, b, nullptr, s, d);
+    }
+
+    /// Apply an evaluated collapse (d.kept >= 0) to the mesh and the map.
+    void apply(const Decision& d)
+    {
+        const int u = d.removed, v = d.kept;
         for (int w : {u, v}) {
-            if (w == v && !x) break;
+            if (w == v && !d.moved) break;
             for (int t : vt[w]) faceVerts[t].clear();
         }
         for (int t : vt[u]) {
@@ -365,17 +419,16 @@ public:
                     if (y != u) vt[y].erase(std::find(vt[y].begin(), vt[y].end(), t));
             }
         }
-        for (size_t k = 0; k < mod.size(); ++k) {
-            if (T[mod[k]] == modTri[k]) continue; // one of v's own triangles: already in vt[v]
-            T[mod[k]] = modTri[k];
-            vt[v].push_back(mod[k]);
+        for (size_t k = 0; k < d.mod.size(); ++k) {
+            if (T[d.mod[k]] == d.modTri[k]) continue; // one of v's own triangles: already in vt[v]
+            T[d.mod[k]] = d.modTri[k];
+            vt[v].push_back(d.mod[k]);
         }
         vt[u].clear();
         vertAlive[u] = 0;
-        P[v] = pv;
-        commitAssign(farthest);
+        P[v] = d.pv;
+        commitAssign(d.cand, d.assign, d.farthest);
         ++stats.collapses;
-        return true;
     }
 
     /// Flip edge (u, v) when it lowers the valence deviation, keeps shapes and the map (base_map.h).
@@ -402,6 +455,8 @@ public:
         const double cOld = std::max(detail::tri_min_angle_cos(P[u], P[v], P[a]), detail::tri_min_angle_cos(P[v], P[u], P[b]));
         const double cNew = std::max(detail::tri_min_angle_cos(P[u], P[b], P[a]), detail::tri_min_angle_cos(P[v], P[a], P[b]));
         if (cNew > std::max(cOld, std::cos(20.0 * M_PI / 180.0))) return false;
+        Fan& fan = ser.fan;
+        std::vector<int>& cand = serD.cand;
         fan.clear();
         fan.add(t0, P[n0[0]], P[n0[1]], P[n0[2]], m0 / lm0);
         fan.add(t1, P[n1[0]], P[n1[1]], P[n1[2]], m1 / lm1);
@@ -409,7 +464,7 @@ public:
         cand.insert(cand.end(), faceVerts[t0].begin(), faceVerts[t0].end());
         cand.insert(cand.end(), faceVerts[t1].begin(), faceVerts[t1].end());
         double farthest = 0.0;
-        if (!assignFine(fan, farthest)) return false;
+        if (!assignFine(fan, cand, serD.assign, farthest)) return false;
         faceVerts[t0].clear();
         faceVerts[t1].clear();
         T[t0] = n0;
@@ -418,7 +473,7 @@ public:
         vt[v].erase(std::find(vt[v].begin(), vt[v].end(), t0));
         vt[a].push_back(t1);
         vt[b].push_back(t0);
-        commitAssign(farthest);
+        commitAssign(cand, serD.assign, farthest);
         ++stats.flips;
         return true;
     }
@@ -428,6 +483,9 @@ public:
     /// beyond the bound and every fine vertex over the fan still finds a base triangle facing its way.
     bool smooth(int v, double damping)
     {
+        std::vector<int>& nv = ser.nv;
+        std::vector<int>& cand = serD.cand;
+        Fan& fan = ser.fan;
         neighbours(v, nv);
         Vec3 c(0.0), n(0.0);
         for (int w : nv) c += P[w];
@@ -443,7 +501,7 @@ public:
         cand.clear();
         if (fineFace[v] < 0) cand.push_back(v); // else it is in a list already (moved before)
         for (int t : vt[v]) cand.insert(cand.end(), faceVerts[t].begin(), faceVerts[t].end());
-        const Vec3 q = nearestOnFine(x, cand);
+        const Vec3 q = nearestOnFine(x, cand, ser);
         double oldWorst = -1.0, newWorst = -1.0; // largest cosine = smallest angle
         fan.clear();
         for (int t : vt[v]) {
@@ -460,10 +518,10 @@ public:
         }
         if (newWorst >= oldWorst) return false;
         double farthest = 0.0;
-        if (!assignFine(fan, farthest)) return false;
+        if (!assignFine(fan, cand, serD.assign, farthest)) return false;
         for (int t : vt[v]) faceVerts[t].clear();
         P[v] = q;
-        commitAssign(farthest);
+        commitAssign(cand, serD.assign, farthest);
         ++stats.smoothed;
         return true;
     }
@@ -471,6 +529,18 @@ public:
     void run(size_t target)
     {
         using Entry = std::tuple<double, int, int>;
+        // The collapse loop pops edges shortest first. It evaluates the next kBatch entries at once, read-only
+        // and in parallel, against the mesh as it is, then applies them one by one in queue order: an entry
+        // whose region (its endpoints and their triangles' vertices) an earlier entry of the batch changed is
+        // evaluated again at that point, and when an applied collapse pushes an edge shorter than the next
+        // entry the rest of the batch goes back to the queue. So every edit is the one the one-at-a-time loop
+        // makes: the result does not depend on the thread count (nor on kBatch).
+        constexpr size_t kBatch = 64;
+        tbb::enumerable_thread_specific<Scratch> scratch;
+        std::vector<Decision> batch(kBatch);
+        std::vector<Entry> entries;
+        std::vector<unsigned> touched(P.size(), 0);
+        unsigned epoch = 0;
         for (int pass = 0; pass < opt.passes && aliveTris > target; ++pass) {
             const size_t before = stats.collapses;
             std::vector<Entry> edges;
@@ -486,22 +556,41 @@ public:
             // heapify in O(E) rather than E pushes
             std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q(std::greater<Entry>(), std::move(edges));
             while (!q.empty() && aliveTris > target) {
-                const auto [len, a, b] = q.top();
-                q.pop();
-                if (!vertAlive[a] || !vertAlive[b] || !hasEdge(a, b)) continue;
-                if (!linkOk(b, a)) continue;
-                int kept = -1;
-                if (opt.fullEdgeCollapses) {
-                    // the midpoint keeps both fans' shapes better than either end; on the fine surface so the
-                    // base vertex stays on it
-                    const Vec3 x = fineNear(a, b, (P[a] + P[b]) * 0.5);
-                    if (collapse(b, a, &x)) kept = a;
+                entries.clear();
+                while (!q.empty() && entries.size() < kBatch) {
+                    const Entry e = q.top();
+                    q.pop();
+                    // a removed vertex stays removed: such an entry is dropped here as the one-at-a-time loop
+                    // would drop it at its turn (most entries are such)
+                    if (vertAlive[std::get<1>(e)] && vertAlive[std::get<2>(e)]) entries.push_back(e);
                 }
-                if (kept < 0 && collapse(b, a)) kept = a;
-                if (kept < 0 && collapse(a, b)) kept = b;
-                if (kept < 0) continue;
-                neighbours(kept, nv);
-                for (int w : nv) q.emplace((P[kept] - P[w]).lengthSqr(), std::min(kept, w), std::max(kept, w));
+                tbb::parallel_for(tbb::blocked_range<size_t>(0, entries.size(), 1), [&](const tbb::blocked_range<size_t>& r) {
+                    Scratch& s = scratch.local();
+                    for (size_t i = r.begin(); i != r.end(); ++i)
+                        evaluate(std::get<1>(entries[i]), std::get<2>(entries[i]), s, batch[i]);
+                });
+                ++epoch;
+                size_t i = 0;
+                while (i < entries.size() && aliveTris > target) {
+                    Decision& d = batch[i++];
+                    if (std::any_of(d.region.begin(), d.region.end(), [&](int x) { return touched[x] == epoch; }))
+                        evaluate(d.a, d.b, ser, d); // the mesh changed around it: as it is now
+                    stats.rejectedLink += d.link;
+                    stats.rejectedShape += d.shape;
+                    stats.rejectedMap += d.map;
+                    if (d.kept < 0) continue;
+                    for (int x : d.region) touched[x] = epoch;
+                    apply(d);
+                    neighbours(d.kept, ser.nv);
+                    bool shorter = false;
+                    for (int w : ser.nv) {
+                        const Entry e((P[d.kept] - P[w]).lengthSqr(), std::min(d.kept, w), std::max(d.kept, w));
+                        shorter = shorter || (i < entries.size() && e < entries[i]);
+                        q.push(e);
+                    }
+                    if (shorter) break;
+                }
+                for (; i < entries.size(); ++i) q.push(entries[i]); // not reached: popped again in order
             }
             if (stats.collapses == before) break;
         }
@@ -543,11 +632,8 @@ private:
     const BaseMapOptions& opt;
     BaseMapStats& stats;
     double maxEdge2 = 0, maxErr2 = 0, cosNormal = 0, cosTurn = 0, cosMinAngle = 0, minArea2 = 0;
-    std::vector<int> nu, nv, common, mod, cand, assign, ring;
-    std::vector<Tri> modTri;
-    Fan fan;
-    std::vector<unsigned> triStamp; ///< per fine triangle: the nearestOnFine() call that tested it last
-    unsigned stamp = 0;
+    Scratch ser;     ///< scratch of the serial steps (applying, re-evaluating, flips, smoothing)
+    Decision serD;   ///< their fine vertices and assignments
 };
 
 } // namespace

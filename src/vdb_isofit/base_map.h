@@ -25,7 +25,10 @@
 /// Units: world units for positions; option lengths in voxels of the fine mesh's level (voxelSize).
 /// Then edge flips towards valence 6 and tangential smoothing of the base vertices on the fine surface
 /// (each kept only when the map stays valid), for the shape of the refined output.
-/// Serial, fixed order (edge length, then vertex indices): deterministic. Cost O(F log F) for the queue plus
+/// Fixed order (edge length, then vertex indices), the same result for any thread count: the collapse loop
+/// evaluates the next 64 queue entries in parallel, read-only, and applies them in queue order, evaluating
+/// again an entry whose region an earlier one changed (base_map.cpp), so its edits are those of the
+/// one-at-a-time loop; flips and smoothing are serial. Cost O(F log F) for the queue plus
 /// about 8 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles; measured 10.0M
 /// on the bunny level set, F = 273k, 3406 base triangles).
 
