@@ -71,6 +71,32 @@ TEST_CASE("CLI: runs input, pyramid and distance fields and writes --write-pyram
     CHECK(r.err.empty());
 }
 
+TEST_CASE("CLI: the same mesh bytes with and without huge pages for the heap, for 1 and 2 threads", "[cli][threads]")
+{
+    // main() re-executes itself once with glibc.malloc.hugetlb=1 when the kernel offers huge pages on
+    // request; VDB_ISOFIT_HUGETLB=0 turns that off. Allocation never reaches the results.
+    const std::string in = temp_path("cli_hugetlb.vdb");
+    {
+        openvdb::io::File f(in);
+        f.write({make_fog_grid(standard_shape(ShapeKind::Torus, 40), 1.0)});
+        f.close();
+    }
+    std::vector<std::string> meshes;
+    for (bool huge : {true, false})
+        for (int threads : {1, 2}) {
+            CAPTURE(huge, threads);
+            if (huge) unsetenv("VDB_ISOFIT_HUGETLB");
+            else setenv("VDB_ISOFIT_HUGETLB", "0", 1);
+            const std::string out = temp_path("cli_hugetlb_" + std::to_string(meshes.size()) + ".ply");
+            const CliResult r = run_cli(q(in) + " -o " + q(out) + " --iso 500 --quiet --threads " + std::to_string(threads));
+            unsetenv("VDB_ISOFIT_HUGETLB");
+            CHECK(r.status == 0);
+            meshes.push_back(slurp(out));
+            CHECK(!meshes.back().empty());
+        }
+    for (size_t k = 1; k < meshes.size(); ++k) CHECK(meshes[k] == meshes[0]);
+}
+
 TEST_CASE("CLI: every bad input gives one stderr line, exit 1 and no output file", "[cli][errors]")
 {
     const std::string in = sample_file();

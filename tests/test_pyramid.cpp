@@ -87,15 +87,21 @@ TEST_CASE("max_dilate equals a brute-force dense 2x2x2 minimum on random grids, 
 TEST_CASE("max_dilate on analytic fog and level-set volumes (through make_volume) matches brute force",
           "[pyramid]")
 {
-    const TestShape shape = standard_shape(ShapeKind::Vessel, 48);
-    for (bool ls : {false, true}) {
-        CAPTURE(ls);
-        auto grid = ls ? make_level_set_grid(shape, 1.0) : make_fog_grid(shape, 1.0);
-        VolumeOptions vo;
-        vo.iso = ls ? 0.0 : 500.0;
-        const Volume vol = make_volume(grid, vo);
-        auto coarse = max_dilate(*vol.phi);
-        check_against_brute_force(*vol.phi, *coarse, openvdb::CoordBBox(openvdb::Coord(-16), openvdb::Coord(16)));
+    // Voxel sizes 0.005, 1 and 3.7: the step works on indices, so every size must give the brute force's
+    // values, and the coarse transform must be the centred one of level 1 (voxel 2h).
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = standard_shape(ShapeKind::Vessel, 48, h);
+        for (bool ls : {false, true}) {
+            CAPTURE(h, ls);
+            auto grid = ls ? make_level_set_grid(shape, h) : make_fog_grid(shape, h);
+            VolumeOptions vo;
+            vo.iso = ls ? 0.0 : 500.0;
+            const Volume vol = make_volume(grid, vo);
+            auto coarse = max_dilate(*vol.phi);
+            check_against_brute_force(*vol.phi, *coarse, openvdb::CoordBBox(openvdb::Coord(-16), openvdb::Coord(16)));
+            CHECK(coarse->voxelSize()[0] == Approx(2.0 * h));
+            CHECK(coarse->transform() == *level_transform(vol.phi->transform(), 1));
+        }
     }
 }
 

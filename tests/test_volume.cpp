@@ -9,6 +9,7 @@
 #include <openvdb/tools/SignedFloodFill.h>
 #include <openvdb/tools/ValueTransformer.h>
 #include <openvdb/tools/VolumeToMesh.h>
+#include <tbb/global_control.h>
 
 #include <filesystem>
 #include <fstream>
@@ -243,6 +244,44 @@ TEST_CASE("read_volume: a file cut anywhere in its voxel data is an InputError, 
             fs::copy_file(whole, part, fs::copy_options::overwrite_existing);
             fs::resize_file(part, uintmax_t(double(size) * cut));
             CHECK_THROWS_AS(read_volume(part, vo), InputError);
+        }
+    }
+}
+
+TEST_CASE("read_volume gives make_volume's phi bit for bit, at any voxel size and thread count", "[volume][threads]")
+{
+    // The read stage decodes the leaves in parallel from the mapped file (no private copy of it) and checks
+    // every value for NaN straight over the leaf buffers: the result must be the in-memory normalization's.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = standard_shape(ShapeKind::Vessel, 40, h);
+        for (bool ls : {false, true}) {
+            CAPTURE(h, ls);
+            auto grid = ls ? make_level_set_grid(shape, h) : make_fog_grid(shape, h);
+            const std::string path = temp_path("read.vdb");
+            {
+                openvdb::io::File f(path);
+                f.write({grid});
+                f.close();
+            }
+            VolumeOptions vo;
+            vo.iso = ls ? 0.0 : 500.0;
+            const Volume ref = make_volume(grid, vo);
+            for (int threads : {1, 2}) {
+                CAPTURE(threads);
+                tbb::global_control gc(tbb::global_control::max_allowed_parallelism, size_t(threads));
+                const Volume v = read_volume(path, vo);
+                CHECK(v.voxelSize == Approx(h));
+                CHECK(v.activeVoxels == ref.activeVoxels);
+                CHECK(v.phi->tree().leafCount() == ref.phi->tree().leafCount());
+                CHECK(v.phi->background() == ref.phi->background());
+                auto acc = ref.phi->getConstAccessor();
+                size_t differ = 0;
+                for (auto it = v.phi->cbeginValueAll(); it; ++it) {
+                    const float a = *it, b = acc.getValue(it.getCoord());
+                    differ += std::memcmp(&a, &b, sizeof(float)) != 0 || acc.isValueOn(it.getCoord()) != it.isValueOn();
+                }
+                CHECK(differ == 0);
+            }
         }
     }
 }

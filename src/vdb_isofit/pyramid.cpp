@@ -63,8 +63,11 @@ openvdb::FloatGrid::Ptr max_dilate(const openvdb::FloatGrid& fine)
 
     // 1. Topology (serial). Tiles bigger than a leaf map to coarse tiles (uniform blocks reduce to their
     //    value); leaf-sized tiles and leaves map to a 4^3 part of a coarse leaf, filled in step 2.
-    for (auto it = ftree.cbeginValueAll(); it; ++it) {
-        if (it.isVoxelValue()) continue;  // leaf voxels: handled through the leaf iterator below
+    // The iterator stops above the leaves: visiting every leaf voxel only to skip it took half of
+    // max_dilate on the dense 256^3 vessel (16.7M voxels).
+    auto it = ftree.cbeginValueAll();
+    it.setMaxDepth(TreeT::ValueAllCIter::LEAF_DEPTH - 1);
+    for (; it; ++it) {
         if (!it.isValueOn() && *it == bg) continue;  // plain background
         openvdb::CoordBBox b;
         it.getBoundingBox(b);

@@ -129,6 +129,7 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         grids.push_back(g);
     }
 
+    const tbb::tick_count t1 = tbb::tick_count::now();
     openvdb::MetaMap meta;
     meta.insertMeta("creator", openvdb::StringMetadata(std::string("vdb_isofit ") + VDB_ISOFIT_VERSION));
     // Blosc is several times faster than zip at a similar ratio for float grids.
@@ -141,7 +142,9 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
     WritePyramidStats st;
     st.grids = grids.size();
     st.bytes = size_t(fs::file_size(p, ec));
-    st.seconds = (tbb::tick_count::now() - t0).seconds();
+    const tbb::tick_count t2 = tbb::tick_count::now();
+    st.seconds = (t2 - t0).seconds();
+    st.secondsWrite = (t2 - t1).seconds();
     return st;
 }
 

@@ -42,7 +42,8 @@ struct WritePyramidStats
 {
     size_t grids = 0;      ///< grids written
     size_t bytes = 0;      ///< file size
-    double seconds = 0.0;  ///< conversion and writing
+    double seconds = 0.0;  ///< conversion, distance grids and writing, seconds
+    double secondsWrite = 0.0; ///< of which serializing the finished grids to the file, seconds
 };
 
 /// Write the hierarchy. `levels` are phi^0..phi^L (pyramid.h), `fields` the matching LevelFields (may be

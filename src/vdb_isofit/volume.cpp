@@ -104,6 +104,12 @@ void open_file(openvdb::io::File& file, const std::string& path, bool delayLoad 
     // Bounded reading: OpenVDB trusts every count and length in the file, so its structure is checked
     // against the file's size first (a few flipped bytes otherwise make it allocate gigabytes or hang).
     check_vdb_file(path);
+    // No private copy of the file for delayed loading: OpenVDB copies files below 500 MB to a temporary
+    // file before mapping them (a guard against the file changing while leaves are still unread), which
+    // wrote 38 MB (0.11 s) for the 256^3 vessel and 305 MB for the 512^3 one. Here every leaf is decoded
+    // right after opening (load_leaves) and the file is closed, so the window is the read itself, as for
+    // a non-delayed read; the structure was checked just before.
+    if (delayLoad) file.setCopyMaxBytes(0);
     try {
         file.open(delayLoad);
     } catch (const std::exception& e) {
@@ -181,9 +187,17 @@ void refuse_non_finite(const openvdb::FloatGrid& phi, const std::string& name)
     Found f = tbb::parallel_reduce(
         tbb::blocked_range<size_t>(0, leaves.size()), Found(),
         [&](const tbb::blocked_range<size_t>& r, Found acc) {
-            for (size_t i = r.begin(); i != r.end(); ++i)
-                for (auto v = leaves[i]->cbeginValueAll(); v; ++v)
-                    if (!std::isfinite(*v)) acc.add(1, v.getCoord(), *v);
+            using LeafT = openvdb::FloatTree::LeafNodeType;
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                // straight over the buffer (a per-voxel iterator cost ~0.1 s on the 256^3 vessel); the
+                // rare leaf with a non-finite value is walked again for the positions
+                const float* data = leaves[i]->buffer().data();
+                bool bad = false;
+                for (openvdb::Index k = 0; k < LeafT::SIZE; ++k) bad |= !std::isfinite(data[k]);
+                if (!bad) continue;
+                for (openvdb::Index k = 0; k < LeafT::SIZE; ++k)
+                    if (!std::isfinite(data[k])) acc.add(1, leaves[i]->offsetToGlobalCoord(k), data[k]);
+            }
             return acc;
         },
         [](Found a, const Found& b) {
