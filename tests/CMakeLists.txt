@@ -9,7 +9,7 @@ add_executable(vdb_isofit_tests main.cpp soak.cpp scan_fixtures.cpp ${VDB_ISOFIT
 target_link_libraries(vdb_isofit_tests PRIVATE vdb_isofit Catch2::Catch2)
 # The format tests write their scans with ITK's and GDCM's own writers (test_scan_formats.cpp).
 target_include_directories(vdb_isofit_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS} ${VDB_ISOFIT_NIFTI_INCLUDE_DIR})
-set_source_files_properties(test_scan_formats.cpp test_scan_bounds.cpp PROPERTIES COMPILE_OPTIONS "${VDB_ISOFIT_ITK_CLANG_COMPAT}")
+set_source_files_properties(scan_fixtures.cpp test_scan_bounds.cpp PROPERTIES COMPILE_OPTIONS "${VDB_ISOFIT_ITK_CLANG_COMPAT}")
 target_link_libraries(vdb_isofit_tests PRIVATE ${ITK_LIBRARIES} ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY})
 target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"

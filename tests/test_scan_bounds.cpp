@@ -105,7 +105,7 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
         {"huge.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 1000 1000 1000\nendian: little\nencoding: raw\n\nxxxx",
          "announces 1000000000 voxels (4000000000 bytes) but its raw data holds only 4 bytes"},
         {"huge_gzip.nrrd", "NRRD0004\ntype: short\ndimension: 3\nsizes: 4000 4000 4000\nendian: little\nencoding: gzip\n\nxxxx",
-         "bytes after decompression"},
+         "has corrupt gzip data (zlib: incorrect header check, after 0 bytes)"}, // not a deflate stream at all
         {"ascii.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 100 100 100\nencoding: ascii\n\n1 2 3\n",
          "characters"},
         {"zero.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 512 512 512\nendian: little\nencoding: raw\ndata file: /dev/zero\n",
@@ -117,7 +117,7 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
         {"huge.mha", "ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 1000\nElementType = MET_FLOAT\nElementDataFile = LOCAL\nxx",
          "holds only 2 bytes"},
         {"zlib.mha", "ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 1000\nElementType = MET_FLOAT\nCompressedData = True\nCompressedDataSize = 2\nElementDataFile = LOCAL\nxx",
-         "bytes after decompression"},
+         "has corrupt zlib data"},
         {"compressed_size.mha", "ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_FLOAT\nCompressedData = True\nCompressedDataSize = 100000000000\nElementDataFile = LOCAL\nxx",
          "announces 100000000000 bytes of compressed data but holds 2"},
         {"detached.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 512 512 512\nElementType = MET_FLOAT\nElementDataFile = /dev/zero\n",
@@ -131,4 +131,47 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
         CAPTURE(msg);
         CHECK(msg.find(c.expect) != std::string::npos);
     }
+}
+
+TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims, a NUL in a data file name: "
+          "one InputError before ITK reads", "[scan_bounds]")
+{
+    // The NRRD one: ITK's gzip reader (teem) failed on it and leaked its open stream (56 KB per file); the
+    // first MetaImage one kept MetaIO's header parser busy past 20 s. The files are the fuzzers' own.
+    const fs::path dir = fs::path(VDB_ISOFIT_SOURCE_DIR) / "tests" / "fuzz" / "regressions";
+    struct Case { std::string file, expect; };
+    const std::vector<Case> cases = {
+        {"nrrd_gzip_bad_crc_teem_leak.nrrd", "has corrupt gzip data (zlib: incorrect data check, after 240 bytes)"},
+        {"mha_ndims_4e29_metaio_hang.mha", "'NDims = 444444444444444444444444444443', which is not a dimension count from 1 to 10"},
+        // ElementDataFile "LOC'<NUL>...%&...": MetaIO's file "LOC'" (missing; MetaIO leaked its ifstream).
+        {"mha_data_file_nul_in_name_metaio_leak.mha", "announces 60 voxels (120 bytes) but its raw data holds only 0 bytes"},
+        // "ElementDataFile\r<bytes> = Tr<bytes>": to MetaIO the (missing) file "Tr..."; the same leak.
+        {"mha_data_file_name_after_cr_metaio_leak.mha", "announces 60 voxels (240 bytes) but its raw data holds only 0 bytes"},
+    };
+    for (const auto& c : cases) {
+        INFO(c.file);
+        const std::string path = temp_path(c.file);
+        fs::copy_file(dir / c.file, path);
+        const std::string msg = error_of(path);
+        CAPTURE(msg);
+        CHECK(msg.find(c.expect) != std::string::npos);
+    }
+    // The same check value flipped in a file ITK wrote itself: refused; the file as written: read.
+    const std::string good = temp_path("good.nrrd");
+    write<itk::NrrdImageIO>(good, true);
+    CHECK(read_scan(good).grid);
+    std::string bytes;
+    {
+        std::ifstream in(good, std::ios::binary);
+        bytes.assign(std::istreambuf_iterator<char>(in), {});
+    }
+    bytes[bytes.size() - 8] = char(bytes[bytes.size() - 8] ^ 0x5a); // gzip trailer: CRC-32, then size
+    const std::string bad = temp_path("bad_crc.nrrd");
+    std::ofstream(bad, std::ios::binary) << bytes;
+    CHECK(error_of(bad).find("incorrect data check") != std::string::npos);
+    const std::string ndims = temp_path("ndims11.mha");
+    std::ofstream(ndims, std::ios::binary)
+        << "ObjectType = Image\nNDims = 11\nDimSize = 2 2 2 2 2 2 2 2 2 2 2\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n"
+        << std::string(2048, 'x');
+    CHECK(error_of(ndims).find("not a dimension count from 1 to 10") != std::string::npos);
 }

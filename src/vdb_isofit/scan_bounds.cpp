@@ -12,8 +12,10 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <vector>
 
 namespace vdb_isofit {
@@ -48,6 +50,12 @@ std::string trim(const std::string& s)
     return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
 }
 
+/// Text up to its first NUL byte: teem and MetaIO keep header names and values as C strings.
+std::string c_string(const std::string& s) { return s.substr(0, s.find('\0')); }
+
+/// A NRRD field's value as teem sees it: up to a NUL, without surrounding blanks.
+std::string c_value(const std::string& s) { return trim(c_string(s)); }
+
 /// A data file name of the header: relative to the header's folder unless absolute.
 fs::path data_file(const std::string& header, const std::string& name)
 {
@@ -76,7 +84,7 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
         const size_t colon = line.find(':');
         if (colon == std::string::npos) continue;
         const std::string field = lower(trim(line.substr(0, colon)));
-        const std::string value = trim(line.substr(colon + 1));
+        const std::string value = c_value(line.substr(colon + 1));
         if (field == "encoding") {
             const std::string e = lower(value);
             d.encodingName = e;
@@ -93,40 +101,83 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
     return d;
 }
 
-/// MetaImage: "Key = Value" lines, ElementDataFile last; LOCAL data follows that line.
+/// One "Name = value" record of a MetaImage header, split the way MetaIO's MET_Read splits it (ITK 5.2,
+/// metaUtils.cxx, which reads every record, known or not, this way): leading white space skipped; the
+/// name runs up to '=', ':', CR or LF (500 characters at most, else the header ends); blanks after it
+/// are dropped; the value starts after the next '=' or ':' (on a later line if the name's line has
+/// none) and its blanks, and runs to the end of that line (at most 499 characters); a NUL ends both (C
+/// strings). Numbers are read with operator>>, which also skips line breaks. Measured before this
+/// emulation, with a simpler line split here: "ElementDataFile\r<bytes> = Tr..." was the data file "Tr..."
+/// to MetaIO but no ElementDataFile line here, and "ElementDataFile = LOC'<NUL>..%&" the file "LOC'" to
+/// MetaIO but a file pattern here; MetaIO then failed to open the file and leaked its ifstream (mha fuzz
+/// target).
+struct MetaRecord
+{
+    std::string name, value; ///< value: the rest of the line after the separator, as a C string
+    size_t valueStart = 0;   ///< offset of the value in the header
+    size_t end = 0;          ///< offset after the record's line
+};
+
+/// The records up to and including ElementDataFile (where MetaIO stops reading the header).
+std::vector<MetaRecord> meta_records(const std::string& head)
+{
+    std::vector<MetaRecord> out;
+    const size_t n = head.size();
+    size_t p = 0;
+    auto separator = [](char c) { return c == '=' || c == ':'; };
+    while (p < n) {
+        while (p < n && std::isspace(static_cast<unsigned char>(head[p]))) ++p;
+        const size_t nameStart = p;
+        while (p < n && !separator(head[p]) && head[p] != '\r' && head[p] != '\n' && p - nameStart < 500) ++p;
+        if (p >= n || p - nameStart >= 500) break;
+        MetaRecord r;
+        r.name = c_string(head.substr(nameStart, p - nameStart));
+        while (!r.name.empty() && (r.name.back() == ' ' || r.name.back() == '\t')) r.name.pop_back();
+        while (p < n && !separator(head[p])) ++p;
+        while (p < n && (separator(head[p]) || head[p] == ' ' || head[p] == '\t')) ++p;
+        if (p >= n) break;
+        r.valueStart = p;
+        size_t eol = head.find('\n', p);
+        if (eol == std::string::npos) eol = n;
+        r.value = trim(c_string(head.substr(p, std::min<size_t>(eol - p, 499))));
+        r.end = std::min(eol + 1, n);
+        const bool tooLong = eol - p > 499; // getline fails: MetaIO reads nothing more
+        out.push_back(r);
+        p = r.end;
+        if (out.back().name == "ElementDataFile" || tooLong) break;
+    }
+    return out;
+}
+
+/// A number as MetaIO reads it (operator>> from the value's start: white space and line breaks skipped).
+bool meta_number(const std::string& head, const MetaRecord& r, double& v)
+{
+    std::istringstream in(c_string(head.substr(r.valueStart, 4096)));
+    return bool(in >> v);
+}
+
+/// MetaImage: the data file (LOCAL: attached after the ElementDataFile line), its encoding and
+/// CompressedDataSize, from the records as MetaIO reads them.
 DataLayout meta_layout(const std::string& path, const std::string& head)
 {
     DataLayout d;
     bool binary = true, compressed = false;
-    size_t pos = 0;
-    while (pos < head.size()) {
-        size_t eol = head.find('\n', pos);
-        const bool last = eol == std::string::npos;
-        if (last) eol = head.size();
-        const std::string line = head.substr(pos, eol - pos);
-        pos = last ? eol : eol + 1;
-        const size_t eq = line.find('=');
-        if (eq == std::string::npos) continue;
-        const std::string key = lower(trim(line.substr(0, eq)));
-        const std::string value = trim(line.substr(eq + 1));
-        const bool yes = !value.empty() && (value[0] == 'T' || value[0] == 't' || value[0] == '1');
-        if (key == "binarydata") binary = yes;
-        else if (key == "compresseddata") compressed = yes;
-        else if (key == "compresseddatasize") {
-            try {
-                d.compressedSize = uint64_t(std::max(0.0, std::stod(value)));
-            } catch (const std::exception&) {
-            }
-        } else if (key == "elementdatafile") {
+    for (const MetaRecord& r : meta_records(head)) {
+        const bool yes = !r.value.empty() && (r.value[0] == 'T' || r.value[0] == 't' || r.value[0] == '1');
+        if (r.name == "BinaryData") binary = yes;
+        else if (r.name == "CompressedData") compressed = yes;
+        else if (r.name == "CompressedDataSize") {
+            double v = 0;
+            d.compressedSize = meta_number(head, r, v) && v > 0 ? (v < 1e18 ? uint64_t(v) : uint64_t(1e18)) : 0;
+        } else if (r.name == "ElementDataFile") {
             // MetaIO takes exactly these spellings as "attached"; any other is a file name ("LoCAL").
-            if (value == "LOCAL" || value == "Local" || value == "local") {
-                d.dataStart = pos;
-            } else if (value.rfind("LIST", 0) == 0 || value.find('%') != std::string::npos) {
+            if (r.value == "LOCAL" || r.value == "Local" || r.value == "local") {
+                d.dataStart = r.end;
+            } else if (r.value.rfind("LIST", 0) == 0 || r.value.find('%') != std::string::npos) {
                 d.folderBound = true;
             } else {
-                d.files.push_back(data_file(path, value));
+                d.files.push_back(data_file(path, r.value));
             }
-            break; // MetaIO stops reading the header here
         }
     }
     if (compressed) {
@@ -148,52 +199,91 @@ uint64_t regular_size(const fs::path& p)
     return ec ? 0 : uint64_t(n);
 }
 
-/// Bytes the deflate (zlib or gzip, concatenated members too) data of `p` from `offset` inflates to,
-/// counted up to `limit`.
-uint64_t inflated_size(const fs::path& p, uint64_t offset, uint64_t limit)
+/// What the deflate (zlib or gzip, concatenated members too) data of one file delivers.
+struct Inflated
 {
-    if (regular_size(p) <= offset) return 0;
+    uint64_t bytes = 0;  ///< bytes it inflates to, counted up to the limit (and a little past it)
+    std::string corrupt; ///< zlib's reason when the stream breaks before the limit is passed ("" = sound)
+};
+
+/// Inflates the data of `p` from `offset`, counting (not keeping) the output, until more than `limit`
+/// bytes came out, the stream ended, or it broke. A stream that breaks (zlib's Z_DATA_ERROR: bad codes,
+/// or gzip's/zlib's check value at the end not matching, "incorrect data check") before it has given
+/// more than `limit` bytes is corrupt where the reader must read it: `corrupt` says why. Measured: ITK
+/// 5.2's NRRD reader (teem's _nrrdEncodingGzip_read) returns on that error without closing its gzip
+/// stream, 56 KB leaked per refused file (found by the nrrd fuzz target); refusing it here is also the
+/// clearer message. Past the limit the reader stops reading, so what follows is not judged.
+Inflated inflated_size(const fs::path& p, uint64_t offset, uint64_t limit)
+{
+    Inflated r;
+    if (regular_size(p) <= offset) return r;
     std::ifstream in(p, std::ios::binary);
     in.seekg(std::streamoff(offset));
     z_stream z{};
-    if (inflateInit2(&z, 15 + 32) != Z_OK) return 0; // 15 + 32: zlib or gzip, told by the header
+    if (inflateInit2(&z, 15 + 32) != Z_OK) return r; // 15 + 32: zlib or gzip, told by the header
     std::vector<unsigned char> input(1 << 16), output(1 << 16);
-    uint64_t total = 0;
-    bool done = false;
-    while (!done && total < limit) {
+    bool done = false, ended = false, freshMember = true;
+    while (!done && r.bytes <= limit) {
         in.read(reinterpret_cast<char*>(input.data()), std::streamsize(input.size()));
         const auto got = in.gcount();
         if (got <= 0) break;
         z.next_in = input.data();
         z.avail_in = uInt(got);
-        while (z.avail_in > 0 && total < limit) {
+        while (z.avail_in > 0 && r.bytes <= limit) {
             z.next_out = output.data();
             z.avail_out = uInt(output.size());
             const int rc = inflate(&z, Z_NO_FLUSH);
-            total += output.size() - z.avail_out;
+            const uint64_t out = output.size() - z.avail_out;
+            r.bytes += out;
+            if (out > 0) freshMember = false;
             if (rc == Z_STREAM_END) {
+                ended = true;
+                freshMember = true;
                 if (inflateReset(&z) != Z_OK) done = true; // another gzip member may follow
             } else if (rc != Z_OK) {
-                done = true; // corrupt data: what it inflated to so far is all it delivers
+                // Bytes after a complete stream that do not start another one are trailing garbage
+                // (gzip(1) ignores them too); a break inside a stream within the limit is corruption.
+                if (!(ended && freshMember) && r.bytes <= limit)
+                    r.corrupt = z.msg ? z.msg : "zlib error " + std::to_string(rc);
+                done = true;
                 break;
             }
         }
     }
     inflateEnd(&z);
-    return total;
+    return r;
+}
+
+/// The first MB of `path` (a header is far shorter; the data after it is not needed here).
+std::string read_head(const std::string& path)
+{
+    std::string head(size_t(std::min<uint64_t>(regular_size(path), 1 << 20)), '\0');
+    std::ifstream in(path, std::ios::binary);
+    in.read(head.data(), std::streamsize(head.size()));
+    head.resize(size_t(std::max<std::streamsize>(in.gcount(), 0)));
+    return head;
 }
 
 } // namespace
 
+void check_header_fields(const std::string& path, const std::string& format)
+{
+    if (format != "metaimage") return;
+    const std::string head = read_head(path);
+    for (const MetaRecord& r : meta_records(head)) {
+        if (r.name != "NDims") continue;
+        // MetaIO reads the value as a double, then casts it to int.
+        double n = 0;
+        if (!meta_number(head, r, n) || !(n >= 1 && n <= 10) || n != std::floor(n))
+            throw InputError("'" + printable(path) + "' has a MetaImage header line 'NDims = " + printable(r.value) +
+                             "', which is not a dimension count from 1 to 10; the header is corrupt, re-export it");
+    }
+}
+
 void check_announced_size(const std::string& path, const AnnouncedScan& scan)
 {
     if (scan.format != "nrrd" && scan.format != "metaimage") return;
-    std::string head(size_t(std::min<uint64_t>(regular_size(path), 1 << 20)), '\0');
-    {
-        std::ifstream in(path, std::ios::binary);
-        in.read(head.data(), std::streamsize(head.size()));
-        head.resize(size_t(std::max<std::streamsize>(in.gcount(), 0)));
-    }
+    const std::string head = read_head(path);
     const DataLayout d = scan.format == "nrrd" ? nrrd_layout(path, head) : meta_layout(path, head);
     const std::string what = "'" + printable(path) + "'";
     if (d.encoding == Encoding::Unsupported)
@@ -229,7 +319,12 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
         available = 0;
         for (const auto& [f, offset] : sources) {
             if ((long double)available >= need) break;
-            available += (long double)inflated_size(f, offset, limit - std::min(limit, uint64_t(available)));
+            const Inflated got = inflated_size(f, offset, limit - std::min(limit, uint64_t(available)));
+            if (!got.corrupt.empty())
+                throw InputError(what + " has corrupt " + d.encodingName + " data (zlib: " + printable(got.corrupt) +
+                                 ", after " + std::to_string(got.bytes) +
+                                 " bytes); the file is damaged, re-download or re-export it");
+            available += (long double)got.bytes;
         }
         unit = "bytes after decompression";
     }

@@ -19,6 +19,15 @@ struct AnnouncedScan
     uint64_t bytesPerVoxel = 0;///< component size times components, > 0
 };
 
+/// Throws InputError when a MetaImage header (format "metaimage"; other formats: nothing is checked)
+/// has an NDims line that is not a whole number from 1 to 10. Called before ITK's MetaImageIO parses the
+/// header: MetaIO reads as many values for every NDims-sized field (DimSize, ElementSpacing, Offset, ...)
+/// as NDims says, each failed extraction taking a moment, and keeps 10 dimensions at most (metaImage.h,
+/// m_DimSize[10]); measured: "NDims = 444444444444444444444444444443" in a 342-byte .mha kept
+/// ReadImageInformation busy past libFuzzer's 20 s timeout (mha fuzz target). Cost: reading the header
+/// (up to 1 MB) once.
+void check_header_fields(const std::string& path, const std::string& format);
+
 /// Throws InputError when the data of the NRRD / MetaImage file `path` cannot hold `scan`'s voxels:
 /// - raw data: header-announced bytes > bytes in the file after the header (attached) or in the data
 ///   file(s) (detached: "data file:", ElementDataFile; regular files only, so /dev/zero holds nothing);

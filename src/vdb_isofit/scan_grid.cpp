@@ -4,6 +4,7 @@
 #include "vdb_isofit/scan_grid.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 
 #include <openvdb/tools/Dense.h>
 #include <tbb/blocked_range.h>
@@ -96,9 +97,13 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
         }
     }
     openvdb::math::MapBase::Ptr map;
+    openvdb::math::Transform::Ptr transform;
     // OpenVDB's maps refuse a determinant below 3e-15 (ArithmeticError, e.g. "Non-zero scale values
     // required"), which a header's positive but tiny voxel sizes reach (found by the nifti fuzz target:
-    // the exception escaped the reader untyped); that is a corrupt header to the user.
+    // the exception escaped the reader untyped); that is a corrupt header to the user. The Transform is
+    // made here too: its constructor simplifies an affine map and can throw the same way (found by the
+    // nifti fuzz target again: an sform with a z origin of -1.4e20, an ArithmeticError from
+    // math::simplify out of read_nifti).
     try {
     if (axisAligned) {
         map = std::make_shared<openvdb::math::ScaleTranslateMap>(spacing, origin);
@@ -122,10 +127,12 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
         map = std::make_shared<openvdb::math::AffineMap>(m);
         info.oblique = true;
     }
-    } catch (const openvdb::ArithmeticError&) {
+    transform = std::make_shared<openvdb::math::Transform>(map);
+    } catch (const openvdb::ArithmeticError& e) {
         std::ostringstream os;
-        os << "'" << path << "' has voxel sizes " << spacing[0] << " x " << spacing[1] << " x " << spacing[2]
-           << " too small for a grid transform (their product must reach 3e-15); the header is corrupt";
+        os << "'" << path << "' has a voxel-to-world transform OpenVDB cannot hold (voxel sizes " << spacing[0]
+           << " x " << spacing[1] << " x " << spacing[2] << ", origin " << origin[0] << ", " << origin[1] << ", "
+           << origin[2] << ": " << printable(e.what()) << "); the header is corrupt";
         throw InputError(os.str());
     }
 
@@ -192,7 +199,7 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
     openvdb::tools::copyFromDense(dense, grid->tree(), 0.0f, /*serial=*/false);
     grid->tree().prune();
 
-    grid->setTransform(std::make_shared<openvdb::math::Transform>(map));
+    grid->setTransform(transform);
     grid->setName(options.gridName);
     grid->setGridClass(openvdb::GRID_FOG_VOLUME);
     grid->insertMeta("world_frame", openvdb::StringMetadata(kScanWorldFrame));

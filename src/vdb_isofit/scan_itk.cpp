@@ -335,6 +335,7 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     ImageF3::Pointer image;
     try {
         io->SetFileName(path);
+        check_header_fields(path, format); // before ITK parses the header
         io->ReadImageInformation();
         check_header(*io, path);
         // ITK allocates the announced image before reading a voxel: the header must fit the file first.

@@ -220,6 +220,34 @@ void refuse_non_finite(const openvdb::FloatGrid& phi, const std::string& name)
     throw InputError(os.str());
 }
 
+/// OpenVDB's grid setters (setGridClass, setName, setSaveFloatAsHalf, ...) replace their standard metadata
+/// entry with insertMeta, which throws TypeError when the file gave that entry another type. Found by the
+/// vdb fuzz target: a "class" entry that is not a string made setGridClass throw an openvdb::TypeError
+/// out of read_volume. Such a file is corrupt: refused here, where the reader turns errors into
+/// InputError.
+void check_standard_metadata(const openvdb::GridBase& grid)
+{
+    using openvdb::GridBase;
+    const std::pair<const char*, std::string> expected[] = {
+        {GridBase::META_GRID_CLASS, openvdb::StringMetadata::staticTypeName()},
+        {GridBase::META_GRID_CREATOR, openvdb::StringMetadata::staticTypeName()},
+        {GridBase::META_GRID_NAME, openvdb::StringMetadata::staticTypeName()},
+        {GridBase::META_VECTOR_TYPE, openvdb::StringMetadata::staticTypeName()},
+        {GridBase::META_SAVE_HALF_FLOAT, openvdb::BoolMetadata::staticTypeName()},
+        {GridBase::META_IS_LOCAL_SPACE, openvdb::BoolMetadata::staticTypeName()},
+        {GridBase::META_FILE_BBOX_MIN, openvdb::Vec3IMetadata::staticTypeName()},
+        {GridBase::META_FILE_BBOX_MAX, openvdb::Vec3IMetadata::staticTypeName()},
+        {GridBase::META_FILE_MEM_BYTES, openvdb::Int64Metadata::staticTypeName()},
+        {GridBase::META_FILE_VOXEL_COUNT, openvdb::Int64Metadata::staticTypeName()},
+    };
+    for (const auto& [name, type] : expected) {
+        const auto meta = grid[name];
+        if (meta && meta->typeName() != type)
+            throw InputError("grid metadata " + quote(name) + " has type " + quote(meta->typeName()) +
+                             " where OpenVDB stores " + type + "; the file is corrupt, re-export it");
+    }
+}
+
 } // namespace
 
 std::vector<std::string> list_grids(const std::string& path)
@@ -282,6 +310,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
                                  "); convert the volume to a float grid");
         }
         grid = file.readGrid(chosen);
+        check_standard_metadata(*grid);
         if (auto fg = openvdb::GridBase::grid<openvdb::FloatGrid>(grid)) load_leaves(*fg);
         else if (auto dg = openvdb::GridBase::grid<openvdb::DoubleGrid>(grid)) load_leaves(*dg);
     } catch (const InputError&) {
