@@ -38,13 +38,15 @@ for t in "${TARGETS[@]}"; do
   log="$BUILD/fuzz_$t.log"
   echo "fuzz.sh: $t for ${SECONDS_EACH}s (log $log)"
   # -rss_limit_mb / -malloc_limit_mb: a file under 1 MB must never make a reader take 1 GB.
+  found=""
   if ! "$BUILD/fuzz/fuzz_$t" "$corpus" "tests/fuzz/$t" -max_total_time="$SECONDS_EACH" -timeout=20 \
        -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=65536 -print_final_stats=1 \
        -artifact_prefix="$artifacts" "$@" >"$log" 2>&1; then
     status=1
+    found=" (stopped at the finding, before ${SECONDS_EACH}s: the count is not a rate)"
     echo "fuzz.sh: $t FOUND A PROBLEM:"; grep -E "ERROR|SUMMARY|Test unit written|==[0-9]+==" "$log" | head -20
   fi
   execs=$(grep -o "stat::number_of_executed_units: [0-9]*" "$log" | awk '{print $2}' | tail -1)
-  echo "fuzz.sh: $t: ${execs:-?} executions, corpus $(ls "$corpus" | wc -l) inputs"
+  echo "fuzz.sh: $t: ${execs:-?} executions$found, corpus $(ls "$corpus" | wc -l) inputs"
 done
 exit $status

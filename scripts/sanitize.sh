@@ -10,7 +10,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${BUILD_DIR:-build-asan}
 JOBS=${JOBS:-$(nproc)}
-BUILD_DIR="$BUILD" JOBS="$JOBS" bash scripts/build_asan.sh
+# SANITIZE_BUILD=0: the tree is built already (CI builds it in its own step, to time it apart).
+[ "${SANITIZE_BUILD:-1}" = 0 ] || BUILD_DIR="$BUILD" JOBS="$JOBS" bash scripts/build_asan.sh
 SUPP="$PWD/scripts/sanitize.supp"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1:detect_stack_use_after_return=0:strict_string_checks=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$SUPP"
