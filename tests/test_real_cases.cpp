@@ -56,6 +56,7 @@ TEST_CASE("real cases: a noisy surface does not blow the output up beyond the MC
 {
     const Volume vol = noisy_sphere(20.0, 300.0);
     ExtractOptions o;
+    o.path = FitPath::Paper;        // the paper path's triangle budget (Auto may take the topology path)
     o.pyramid.levels = 1;           // as on the scans where the topology guard refuses every level
     o.fit.epsilonVoxels = 0.02;     // far below the noise: every triangle exceeds it
     o.fit.minEdgeVoxels = 0.1;      // and the size floor does not stop refinement either
@@ -158,6 +159,7 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
     // Noise +-400 on a 1000 step: measured 21 folded edges without, 2 with.
     const Volume vol = noisy_sphere(20.0, 400.0);
     ExtractOptions o;
+    o.path = FitPath::Paper; // the paper path's level-0 undo (Auto may take the topology path)
     o.pyramid.levels = 1;
     ExtractOptions without = o;
     without.fit.undoFlips = false;

@@ -134,17 +134,84 @@ TEST_CASE("topology path: perforated thin-walled shell keeps its genus", "[topol
     for (double h : {0.005, 1.0, 3.7}) check_case(perforated_shell(h), h, h != 3.7, 60);
 }
 
-TEST_CASE("topology path: auto takes it where the paper path cannot keep the shape", "[topology_fit]")
+namespace {
+
+/// A block with a narrow, deep slot (the gap between the bunny's ears): 40 x 24 x 24 voxels, the slot
+/// 2 voxels wide and 16 deep from the top, through the whole depth. Max dilation fills the slot at the
+/// coarse levels; one component, genus 0.
+TestShape slotted_block(double h)
 {
-    const Volume vol = make_volume(make_fog_grid(perforated_shell(1.0), 1.0));
-    ExtractOptions o;
-    o.path = FitPath::Auto;
-    const FitResult r = extract(vol, o);
-    CHECK(r.stats.path == "topology");
-    // either the guard refused levels, or the paper path's max error exceeded 1 voxel (the reason says which)
-    INFO(r.stats.pathReason);
-    CHECK((r.stats.pathReason.find("guard refused") != std::string::npos ||
-           r.stats.pathReason.find("exceeds") != std::string::npos));
+    const double hx = 20.0 * h, hy = 12.0 * h, hz = 12.0 * h, slot = 1.0 * h, depth = 16.0 * h;
+    TestShape s;
+    s.name = "slotted block";
+    s.sdf = [=](const Vec3& p) {
+        auto box = [](const Vec3& q, const Vec3& b) {
+            const Vec3 d(std::abs(q[0]) - b[0], std::abs(q[1]) - b[1], std::abs(q[2]) - b[2]);
+            const Vec3 o(std::max(d[0], 0.0), std::max(d[1], 0.0), std::max(d[2], 0.0));
+            return o.length() + std::min(std::max(d[0], std::max(d[1], d[2])), 0.0);
+        };
+        const double block = box(p, Vec3(hx, hy, hz));
+        // the slot: |x| < slot, z > hz - depth, open at the top and through y
+        const double cut = box(p - Vec3(0.0, 0.0, hz - 0.5 * depth + 2.0 * h), Vec3(slot, hy + 2.0 * h, 0.5 * depth + 2.0 * h));
+        return std::max(block, -cut);
+    };
+    s.bounds = openvdb::BBoxd(Vec3(-hx, -hy, -hz), Vec3(hx, hy, hz));
+    s.components = 1;
+    s.eulerCharacteristic = 2;
+    return s;
+}
+
+} // namespace
+
+TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep gap", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = slotted_block(h);
+        const Volume vol = make_volume(h == 1.0 ? make_level_set_grid(shape, h) : make_fog_grid(shape, h));
+        ExtractOptions paperOnly;
+        paperOnly.path = FitPath::Paper;
+        const FitResult paper = extract(vol, paperOnly);
+        const FitResult r = extract(vol, ExtractOptions{}); // Auto is the default
+        INFO("voxel " << h << ": paper levels " << paper.stats.levels << ", max error " << paper.stats.error.maxVoxels
+                      << " voxels, " << paper.stats.projectionFailures << " failed; auto: " << r.stats.path << " ("
+                      << r.stats.pathReason << "), max error " << r.stats.error.maxVoxels << ", "
+                      << r.stats.projectionFailures << " off S^0");
+        // the paper path misses S^0 over the slot (measured: 2 levels, max 1.02-1.13 voxels)
+        CHECK(paper.stats.levels > 1);
+        CHECK(paper.stats.error.maxVoxels > 1.0);
+        // so Auto ran both and took the one closer to S^0 (the sharp box edges keep the topology path's
+        // maximum above 1 voxel too: measured 1.04-2.5; at 3.7 it is the topology path's, 1.0378 -> less)
+        CHECK(r.stats.pathReason.find("misses S^0") != std::string::npos);
+        CHECK(r.stats.paperMaxErrorVoxels >= paper.stats.error.maxVoxels);
+        CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
+        const double miss = std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels);
+        CHECK(miss <= r.stats.paperMaxErrorVoxels + 1e-9);
+        CHECK(miss == Approx(r.stats.path == "topology" ? r.stats.topologyMaxErrorVoxels : r.stats.paperMaxErrorVoxels));
+        if (r.stats.path == "paper") CHECK(r.mesh.points == paper.mesh.points);
+        const ValidationReport rep = validate(r.mesh, ValidateOptions{0.0, 180.0, false});
+        INFO(rep.message);
+        CHECK(rep.ok());
+        CHECK(enclosed_volume(r.mesh) > 0.0);
+        const MeshTopology topo = mesh_topology(r.mesh);
+        CHECK(topo.components == 1);
+        CHECK(topo.euler == 2);
+        CHECK(r.stats.error.maxVoxels <= 3.0);
+    }
+}
+
+TEST_CASE("topology path: auto keeps the paper path where it reaches S^0", "[topology_fit]")
+{
+    // a smooth torus: the coarse levels keep its shape, the paper fit is within the bound everywhere
+    for (double h : {0.005, 1.0, 3.7}) {
+        const Volume vol = make_volume(make_fog_grid(torus_shape(20.0 * h, 8.0 * h), h));
+        const FitResult r = extract(vol, ExtractOptions{});
+        INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
+        CHECK(r.stats.path == "paper");
+        CHECK(r.stats.pathReason.find("reaches S^0") != std::string::npos);
+        CHECK(r.stats.error.maxVoxels <= 1.0);
+        CHECK(r.stats.projectionFailures == 0);
+        CHECK(r.stats.paperMaxErrorVoxels < 0.0); // the topology path did not run
+    }
 }
 
 TEST_CASE("topology path: the same output for 1 and 2 threads", "[topology_fit]")

@@ -255,8 +255,8 @@ int run(const CliOptions& o)
         eo.fit.progress = progress;
         eo.coarsenGuardedBase = o.coarsenBase;
         eo.path = o.path == "topology" ? FitPath::Topology
-                  : o.path == "auto"   ? FitPath::Auto
-                                       : FitPath::Paper;
+                  : o.path == "paper"  ? FitPath::Paper
+                                       : FitPath::Auto;
         FitResult res = extract(vol, pyr, fields, eo);
         res.stats.input = o.input;
         res.stats.secondsDistance = ds.secondsTotal;

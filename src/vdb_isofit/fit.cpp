@@ -31,31 +31,11 @@ void say(const FitOptions& o, const std::string& line)
 }
 
 
-/// Triangles (positions `points`) whose normal points against grad phi^l at their centroid: turned over
-/// with respect to the surface (a pleat of the mesh lying on S^l). undo_flips() exempts them, so that a
-/// relaxation or projection that turns them back the right way is kept (undoing it would lock the pleat
-/// in). Parallel, deterministic. Cost O(triangles) gradient samples.
-std::vector<unsigned char> against_surface(const Mesh& mesh, const std::vector<Vec3>& points, const LevelField& f)
-{
-    std::vector<unsigned char> against(mesh.triangles.size(), 0);
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 2048),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                          const LevelField::Sampler smp(f);
-                          for (size_t t = r.begin(); t != r.end(); ++t) {
-                              const Tri& tri = mesh.triangles[t];
-                              const Vec3 a = points[tri[0]], b = points[tri[1]], c = points[tri[2]];
-                              const Vec3 n = (b - a).cross(c - a);
-                              against[t] = n.dot(smp.phiGradient((a + b + c) / 3.0)) < 0.0;
-                          }
-                      });
-    return against;
-}
-
 /// undo_flips() at level 0 (FitOptions::undoFlips), exempting the triangles that faced against S^0 before.
 void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
                           const LevelField& f)
 {
-    const std::vector<unsigned char> against = against_surface(mesh, before, f);
+    const std::vector<unsigned char> against = triangles_against_surface(mesh, before, f);
     undo_flips(mesh, points, before, &against);
 }
 
@@ -360,13 +340,14 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     stats.perLevel.push_back(fin);
 }
 
-void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorld, FitStats& stats)
+void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorld, FitStats& stats, double boundVoxels)
 {
     const Mesh& m = h.mesh();
     const double h0 = f0.voxelSize;
     // First order below 0.05 voxel (refine.h): there it agrees with d^0 to ~1e-3 voxel, and it is one
     // stencil fetch instead of a Newton walk per sample (the measurement cost ~10% of the whole run).
-    const SurfaceError e = surface_error(m, f0, epsilonWorld, 0.05 * h0);
+    const SurfaceError e = surface_error(m, f0, epsilonWorld, 0.05 * h0, boundVoxels * h0);
+    stats.error.areaShareAboveBound = e.area > 0 ? e.areaAbove2 / e.area : 0.0;
     stats.error.samples = e.samples;
     stats.error.meanWorld = e.mean;
     stats.error.maxWorld = e.max;
@@ -455,6 +436,13 @@ FitResult extract(const Volume& volume, const ExtractOptions& o)
 }
 
 namespace {
+
+/// How far an output misses S^0 (Auto's measure, voxels of level 0): the larger of the face-sample maximum
+/// and the vertex maximum (a vertex whose projection failed shows in the second).
+double auto_miss_voxels(const FitStats& st)
+{
+    return std::max(st.error.maxVoxels, st.error.vertexMaxVoxels);
+}
 
 /// The stats every path shares: input, pyramid.
 FitResult start_result(const Volume& volume, const Pyramid& pyr)
@@ -601,7 +589,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
     }
     st.secondsFit = seconds_since(t0);
 
-    measure_output(h, fields[0], st.epsilonWorld, st);
+    measure_output(h, fields[0], st.epsilonWorld, st, o.autoMaxErrorVoxels);
     res.mesh = h.mesh();
     finish_result(volume, res, tStart);
     return res;
@@ -658,6 +646,10 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     st.adaptiveRoundsDone = ts.adaptiveRounds;
     st.stopReason = ts.stopReason;
     st.offSurfaceVertices = ts.lastRefused;
+    // The path's failed projections: vertices neither the map's snap nor the walk put on S^0.
+    st.projectionFailures = ts.lastRefused;
+    st.foldedEdgesBeforeRepair = ts.foldedBefore;
+    st.foldedEdgesAfterRepair = ts.foldedAfter;
     LevelStats ls;
     ls.level = 0;
     ls.voxelSize = f0.voxelSize;
@@ -671,12 +663,13 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     {
         std::ostringstream s;
         s << "topology fit at level 0: " << ts.uniformSteps << " uniform and " << ts.adaptiveRounds
-          << " adaptive steps, " << h.mesh().triangleCount() << " triangles, " << ts.lastRefused
-          << " vertices left on the MC mesh (snap onto S^0 refused), " << ts.undone << " moves undone ("
+          << " adaptive steps, " << h.mesh().triangleCount() << " triangles, " << ts.landed
+          << " vertices landed on S^0 by the walk, " << ts.lastRefused << " left off S^0, " << ts.undone
+          << " moves undone ("
           << ts.stopReason << "), " << std::fixed << std::setprecision(3) << ts.seconds << " s";
         say(fo, s.str());
     }
-    measure_output(h, f0, st.epsilonWorld, st);
+    measure_output(h, f0, st.epsilonWorld, st, o.autoMaxErrorVoxels);
     res.mesh = h.mesh();
     finish_result(volume, res, tStart);
     return res;
@@ -705,27 +698,58 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         return r;
     };
     if (o.path == FitPath::Topology) return topology("asked for");
-    if (o.path == FitPath::Auto && pyr.stats.automatic && pyr.stats.refusedByGuard > 0)
-        return topology("the topology guard refused " + std::to_string(pyr.stats.refusedByGuard) +
-                        " level(s): max dilation changes the surface's topology");
     FitResult paper = extract_paper(volume, pyr, fields, o, tStart);
     if (o.path == FitPath::Paper) {
         paper.stats.pathReason = "asked for";
         return paper;
     }
-    if (paper.stats.levels > 1 && paper.stats.error.maxVoxels > o.autoMaxErrorVoxels) {
+    // Auto. The paper path is cheap, so it runs first and is kept when it reaches S^0: every vertex
+    // projected and no face sample or vertex farther than the bound. Otherwise a coarse level filled a
+    // concavity (the bunny's ears), dilation changed the topology (the guard refused levels), or a thin
+    // feature defeated the projection; the topology path then runs too, and the output is the one closer to
+    // S^0 by the same measure (the paper's on a tie). Measured on the benchmark (docs/TOPOLOGY_PATH.md):
+    // the synthetic cases reach the bound (max 0.13-0.20 voxel) and keep the paper path; so do the small
+    // soak volumes whose paper fit passes, which the topology path would fold (seeds 24, 59, 110 of 150).
+    const double paperMiss = auto_miss_voxels(paper.stats);
+    const double bound = o.autoMaxErrorVoxels;
+    if (paperMiss <= bound && paper.stats.projectionFailures == 0) {
         std::ostringstream s;
-        s << "the paper path's max error " << std::fixed << std::setprecision(2) << paper.stats.error.maxVoxels
-          << " voxels exceeds " << o.autoMaxErrorVoxels << ": a coarse level filled a concavity the fit did not recover";
-        FitResult r = topology(s.str());
-        r.stats.paperMaxErrorVoxels = paper.stats.error.maxVoxels;
-        return r;
+        s << "the paper path reaches S^0: max error " << std::fixed << std::setprecision(2) << paperMiss
+          << " voxels <= " << bound << ", 0 failed projections";
+        if (pyr.stats.refusedByGuard > 0)
+            s << " (the topology guard refused " << pyr.stats.refusedByGuard << " level(s))";
+        paper.stats.pathReason = s.str();
+        say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
+        return paper;
     }
-    paper.stats.pathReason = paper.stats.levels > 1
-                                 ? "coarse levels keep the topology and the fit reaches S^0 within the error bound"
-                                 : "one level (size rule), nothing to choose";
-    say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
-    return paper;
+    std::ostringstream why;
+    why << "the paper path misses S^0: max error " << std::fixed << std::setprecision(2) << paperMiss << " voxels"
+        << (paperMiss > bound ? " > " : " <= ") << bound << ", " << paper.stats.projectionFailures
+        << " failed projection(s)";
+    if (pyr.stats.refusedByGuard > 0)
+        why << ", the topology guard refused " << pyr.stats.refusedByGuard
+            << " level(s) (max dilation changes the surface's topology)";
+    else if (paper.stats.levels > 1)
+        why << " (a coarse level filled a concavity the fit did not recover)";
+    say(o.fit, "path: topology tried (" + why.str() + ")");
+    FitResult topo = extract_topology(volume, pyr, fields, o, tStart);
+    const double topoMiss = auto_miss_voxels(topo.stats);
+    why << "; the topology path's " << topoMiss << " voxels, " << topo.stats.projectionFailures << " off S^0";
+    // Closer to S^0: the smaller maximum; where both saturate at the distance band (3 voxels: scans whose
+    // noise both paths cannot follow), the smaller share of the area beyond the bound.
+    const double paperShare = paper.stats.error.areaShareAboveBound, topoShare = topo.stats.error.areaShareAboveBound;
+    why << " (" << std::setprecision(3) << 100.0 * topoShare << "% of the area beyond the bound, the paper path's "
+        << 100.0 * paperShare << "%)";
+    const bool topoCloser = topoMiss < paperMiss - 1e-9 || (!(topoMiss > paperMiss + 1e-9) && topoShare < paperShare);
+    FitResult& pick = topoCloser ? topo : paper;
+    why << (&pick == &topo ? ": topology path taken" : ": not closer, paper path kept");
+    pick.stats.pathReason = why.str();
+    pick.stats.paperMaxErrorVoxels = paperMiss;
+    pick.stats.topologyMaxErrorVoxels = topoMiss;
+    // the whole run's time: both paths ran
+    pick.stats.secondsTotal = seconds_since(tStart) + pick.stats.secondsRead + pick.stats.secondsPrepare;
+    say(o.fit, "path: " + pick.stats.path + " (" + pick.stats.pathReason + ")");
+    return std::move(pick);
 }
 
 } // namespace vdb_isofit

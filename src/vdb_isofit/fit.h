@@ -106,6 +106,10 @@ struct ErrorStats
     double meanWorld = 0.0, maxWorld = 0.0;    ///< |d^0|, world units
     double meanVoxels = 0.0, maxVoxels = 0.0;  ///< |d^0| in voxels of level 0
     size_t trianglesAboveEpsilon = 0;
+    /// share of the output's area in triangles with a face sample farther from S^0 than the bound passed to
+    /// measure_output() (ExtractOptions::autoMaxErrorVoxels), in [0, 1]: what Auto compares when both paths'
+    /// maxima saturate at the distance band (3 voxels)
+    double areaShareAboveBound = 0.0;
     double vertexMaxVoxels = 0.0;  ///< max first-order distance phi/|grad phi| of a vertex to S^0, voxels
 };
 
@@ -123,8 +127,10 @@ struct FitStats
     std::string levelReason;           ///< why that many (pyramid.h)
     std::string path;                  ///< "paper" (pyramid coarse-to-fine) or "topology" (base map of level 0)
     std::string pathReason;            ///< why that path (ExtractOptions::path)
-    double paperMaxErrorVoxels = -1.0; ///< auto path: the paper path's max face-sample error when it was
-                                       ///< tried and replaced by the topology path (voxels of level 0), else -1
+    /// auto path, when both paths ran (the paper path missed S^0): each one's miss, the larger of the max
+    /// face-sample and the max vertex error (voxels of level 0); else -1
+    double paperMaxErrorVoxels = -1.0;
+    double topologyMaxErrorVoxels = -1.0;
     size_t offSurfaceVertices = 0;     ///< topology path: output vertices left on the fine mesh, not on S^0
     std::vector<double> voxelSize;     ///< per level, world units
     std::vector<size_t> activeVoxels;  ///< per level
@@ -163,9 +169,9 @@ struct FitStats
 /// Which coarse-to-fine route extract() takes.
 enum class FitPath
 {
-    Auto,     ///< the paper's pyramid path, unless the topology guard refused levels (max dilation changed the
-              ///< topology) or its output misses S^0 by more than autoMaxErrorVoxels (a coarse level filled a
-              ///< concavity the fit did not recover): then the topology path (topology_fit.h)
+    Auto,     ///< the paper's pyramid path, kept when it reaches S^0 (max error <= autoMaxErrorVoxels, every
+              ///< vertex projected); else the topology path (topology_fit.h) runs too and the output closer to
+              ///< S^0 is taken (a coarse level filled a concavity, or dilation changed the topology)
     Paper,    ///< always the pyramid path (paper section 4)
     Topology  ///< always the base map of the level-0 surface (base_map.h, topology_fit.h)
 };
@@ -173,14 +179,14 @@ enum class FitPath
 /// Options of the whole pipeline (extract()).
 struct ExtractOptions
 {
-    /// see FitPath. Paper by default: the topology path keeps MC's components and genus but, as measured
-    /// (docs/TOPOLOGY_PATH.md; brain 22% of MC's triangles with 3/16 = MC, but 25% of angles under 30 deg
-    /// and 881 folded edges; skull 11.9% under 30 deg, 61 folded edges), misses the shape targets, so it is
-    /// opt-in (Auto or Topology) until it meets them
-    FitPath path = FitPath::Paper;
-    /// Auto: the paper path's output is replaced by the topology path's when its max face-sample error
-    /// against S^0 exceeds this, voxels of level 0 (> 0; the issue-8 target is 1 voxel; the synthetic cases
-    /// measure 0.13-0.40)
+    /// see FitPath. Auto by default: measured on the 14 benchmark cases (docs/TOPOLOGY_PATH.md, session 3),
+    /// the paper path alone leaves the mesh-derived cases 3.9-13.7 voxels off the primal reference (webs
+    /// over the concavities its coarse levels filled), and Auto keeps the synthetic cases' paper figures
+    /// (their paper fit reaches S^0, so the topology path does not run)
+    FitPath path = FitPath::Auto;
+    /// Auto: the paper path is kept when its output misses S^0 by at most this (the larger of the max
+    /// face-sample and the max vertex error), voxels of level 0 (> 0; the issue-8 target is 1 voxel; the
+    /// synthetic cases measure 0.13-0.20)
     double autoMaxErrorVoxels = 1.0;
     BaseMapOptions baseMap;       ///< topology path: the base map (voxelSize is set from level 0)
     TopologyFitOptions topologyFit; ///< topology path: the fit (epsilon, minEdge, maxTriangles are set from fit)
@@ -253,8 +259,10 @@ FitResult extract(const Volume& volume, const Pyramid& pyramid, const std::vecto
 void fit_hierarchy(Hierarchy& hierarchy, const std::vector<LevelField>& levels, const FitOptions& options,
                    FitStats& stats);
 
-/// Measure the output against level 0 (error, quality and topology fields of `stats`).
-void measure_output(const Hierarchy& hierarchy, const LevelField& level0, double epsilonWorld, FitStats& stats);
+/// Measure the output against level 0 (error, quality and topology fields of `stats`); boundVoxels (voxels
+/// of level 0, > 0) sets ErrorStats::areaShareAboveBound.
+void measure_output(const Hierarchy& hierarchy, const LevelField& level0, double epsilonWorld, FitStats& stats,
+                    double boundVoxels = 1.0);
 
 /// Check FitOptions; throws OptionError naming the field.
 void check_options(const FitOptions& options);

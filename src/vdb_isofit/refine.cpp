@@ -191,7 +191,8 @@ RefineStats refine(Hierarchy& hierarchy, const LevelField& field, const RefineOp
     return st;
 }
 
-SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold, double firstOrderBelow)
+SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold, double firstOrderBelow,
+                           double threshold2)
 {
     const size_t nt = mesh.triangles.size();
     const size_t ns = face_sample_weights().size();
@@ -219,6 +220,10 @@ SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double thr
         total += sum[t];
         e.max = std::max(e.max, mx[t]);
         if (threshold > 0.0 && mx[t] > threshold) ++e.trianglesAbove;
+        const Tri& tri = mesh.triangles[t];
+        const double a = 0.5 * (mesh.points[tri[1]] - mesh.points[tri[0]]).cross(mesh.points[tri[2]] - mesh.points[tri[0]]).length();
+        e.area += a;
+        if (threshold2 > 0.0 && mx[t] > threshold2) e.areaAbove2 += a;
     }
     e.mean = e.samples ? total / double(e.samples) : 0.0;
     return e;

@@ -81,14 +81,17 @@ struct SurfaceError
     double mean = 0.0;          ///< world units
     double max = 0.0;           ///< world units
     size_t trianglesAbove = 0;  ///< triangles with a sample above the threshold passed in
+    double area = 0.0;          ///< the mesh's area, world units^2
+    double areaAbove2 = 0.0;    ///< area of the triangles with a sample above threshold2, world units^2
 };
 /// Measure |d^l| at face samples (face_sample_weights()). Parallel, deterministic (per-triangle values
 /// reduced serially). `threshold` (world units) counts triangles above it; <= 0 counts none.
 /// `firstOrderBelow` (world units, >= 0; 0 = never): a sample whose first-order distance |phi|/|grad phi|
 /// is below this takes that value instead of the exact d^l (one stencil fetch instead of a Newton walk;
 /// near S^l they agree to second order: ~1% at 0.05 voxel from a surface of 3-voxel curvature radius).
+/// `threshold2` (world units; <= 0: none) gives areaAbove2, the area of the triangles above it.
 SurfaceError surface_error(const Mesh& mesh, const LevelField& field, double threshold = 0.0,
-                           double firstOrderBelow = 0.0);
+                           double firstOrderBelow = 0.0, double threshold2 = 0.0);
 
 /// Keep the `keep` marked triangles of largest error (max first-order |phi|/|grad phi| over the face
 /// samples; ties by index), ascending: when the triangle budget cannot take every marked triangle, the

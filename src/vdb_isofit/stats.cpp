@@ -102,6 +102,7 @@ std::string stats_json(const FitStats& st)
     j.str("path", st.path);
     j.str("path_reason", st.pathReason);
     if (st.paperMaxErrorVoxels >= 0) j.n("paper_path_max_error_voxels", st.paperMaxErrorVoxels);
+    if (st.topologyMaxErrorVoxels >= 0) j.n("topology_path_max_error_voxels", st.topologyMaxErrorVoxels);
     j.openArray("voxel_size");
     for (double v : st.voxelSize) j.kv("", num(v));
     j.closeArray();
@@ -164,6 +165,7 @@ std::string stats_json(const FitStats& st)
     j.n("max_voxels", st.error.maxVoxels);
     j.u("triangles_above_epsilon", st.error.trianglesAboveEpsilon);
     j.n("vertex_max_voxels", st.error.vertexMaxVoxels);
+    j.n("area_share_above_bound", st.error.areaShareAboveBound);
     j.close();
     j.open("seconds");
     j.n("read", st.secondsRead);

@@ -6,6 +6,7 @@
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/project.h"
 #include "vdb_isofit/refine.h"
+#include "vdb_isofit/unfold.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -58,8 +59,12 @@ public:
     }
 
     /// Place the listed vertices from the map (closest point on their patches), then snap onto S^0.
-    /// Positions are read from the current points and written after all are computed.
-    void place(const std::vector<int>& vertices)
+    /// Positions are read from the current points and written after all are computed. `walk`: a vertex
+    /// whose Newton snap is refused takes the second route, the nearest point of S^0 by the sampler's walk
+    /// (LevelField::Sampler::surfaceFoot) from its map point, within walkMaxVoxels and on a sheet facing
+    /// the patch's way (land() uses it; the walk is not the default because it costs a few stencil fetches
+    /// per refused vertex and most refusals are transient, mid-relaxation).
+    void place(const std::vector<int>& vertices, bool walk = false)
     {
         std::vector<Vec3>& P = h.points();
         std::vector<Vec3> out(vertices.size());
@@ -94,6 +99,19 @@ public:
                     smp.phiAndGradient(x, g);
                     ok = g.dot(fineN[ft]) > 0.3 * g.length();
                 }
+                if (!ok && walk) {
+                    // Second route: the walk follows grad phi from the map point, so within the bound it
+                    // stays on the patch's side of a gap; the facing check rejects the other sheet.
+                    Vec3 foot;
+                    const bool reached = smp.surfaceFoot(q, o.walkMaxVoxels * h0, foot);
+                    if (reached) {
+                        smp.phiAndGradient(foot, g);
+                        if (g.dot(fineN[ft]) > 0.3 * g.length()) {
+                            x = foot;
+                            ok = true;
+                        }
+                    }
+                }
                 if (ok) {
                     out[i] = x;
                     onS0[i] = 1;
@@ -117,6 +135,76 @@ public:
         for (size_t v = 0; v < all.size(); ++v) all[v] = int(v);
         place(all);
         st.lastRefused = lastRefused;
+    }
+
+    /// Vertices not on S^0 (first-order distance above 1e-3 voxel): those whose snap was refused, and those
+    /// undo_flips() sent back to a position off S^0 (a split's edge midpoint). Ascending.
+    std::vector<int> offSurface() const
+    {
+        const std::vector<Vec3>& P = h.points();
+        std::vector<unsigned char> off(P.size(), 0);
+        const double tol = 1e-3 * f0.voxelSize;
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, P.size(), 1024), [&](const tbb::blocked_range<size_t>& r) {
+            const LevelField::Sampler smp(f0);
+            for (size_t v = r.begin(); v != r.end(); ++v) off[v] = std::abs(first_order_distance(smp, P[v])) > tol;
+        });
+        std::vector<int> list;
+        for (size_t v = 0; v < off.size(); ++v)
+            if (off[v]) list.push_back(int(v));
+        return list;
+    }
+
+    /// Every vertex off S^0 is placed again with the walk as its second route (place(..., true)), and kept
+    /// there even when that turns a triangle over. Returns how many vertices are still off S^0.
+    size_t land()
+    {
+        const std::vector<int> off = offSurface();
+        if (off.empty()) return 0;
+        // No undo_flips() here: a vertex stuck off S^0 sits in a pleat, where undo_flips() kept sending it
+        // back to a split's edge midpoint (bunny_ls: 47 vertices up to 1.43 voxels inside S^0, by the ears);
+        // putting it on S^0 may turn a triangle, which the fold repair at the end takes out (unfold.h).
+        place(off, true);
+        ++st.landings;
+        const size_t left = offSurface().size();
+        st.landed += off.size() - std::min(off.size(), left);
+        return left;
+    }
+
+    /// The end of the fit: the fold repair (unfold.h, as after the paper path's final projection) without
+    /// and with a landing of the vertices left off S^0 first; the landing is kept unless it leaves more
+    /// folded edges (at validate()'s angle). Measured: on bunny_ls 47 vertices by the ears stayed up to 1.43 voxels inside S^0
+    /// (undo_flips() kept sending them back to a split's midpoint); landed and repaired, 0 off S^0, 0 folds,
+    /// max error 1.42 -> 0.20 voxels. On the perforated test shell the landing left 2-3x the folds the
+    /// repair could take out, so there it is not kept.
+    void finish()
+    {
+        if (o.unfold.maxPasses == 0) {
+            land();
+            st.lastRefused = offSurface().size();
+            return;
+        }
+        const std::vector<Vec3> start = h.points();
+        const UnfoldStats plain = unfold(h.mesh(), h.points(), f0, o.unfold);
+        st.foldedBefore = plain.foldedBefore;
+        st.foldedAfter = plain.foldedAfter;
+        if (offSurface().empty()) return;
+        // Folds are compared at validate()'s angle (the output's invariant check): at the repair's own 120
+        // degrees the landing's few extra near-folds would veto it where it takes the error below 1 voxel
+        // (armadillo_ls: max 2.17 -> 0.83 voxels against the primal reference, 8 -> 11 folded edges).
+        const Adjacency adj = Adjacency::build(h.mesh());
+        const double foldAngle = ValidateOptions{}.foldAngleDegrees;
+        const size_t plainFolds = count_folded_edges(h.mesh(), adj, h.points(), foldAngle);
+        const std::vector<Vec3> repaired = h.points();
+        h.points() = start;
+        land();
+        const UnfoldStats landed = unfold(h.mesh(), h.points(), f0, o.unfold);
+        if (count_folded_edges(h.mesh(), adj, h.points(), foldAngle) <= plainFolds) {
+            st.foldedBefore = landed.foldedBefore;
+            st.foldedAfter = landed.foldedAfter;
+            st.landingKept = true;
+        } else {
+            h.points() = repaired;
+        }
     }
 
     void relaxRounds()
@@ -182,6 +270,8 @@ public:
             }
         }
         if (o.relaxRounds == 0) placeAll();
+        finish();
+        st.lastRefused = offSurface().size();
         st.marked = mark_for_refinement(h.mesh(), f0, ro).size();
     }
 
@@ -202,9 +292,9 @@ TopologyFitStats topology_fit(Hierarchy& h, const BaseMap& map, const LevelField
 {
     const auto start = std::chrono::steady_clock::now();
     if (!(o.epsilon > 0) || !(o.minEdge >= 0) || o.uniformSteps < 0 || o.adaptiveRounds < 0 || o.relaxRounds < 0 ||
-        o.maxTriangles < 1 || !(o.snapMaxVoxels > 0) || o.snapNewtonSteps < 1)
+        o.maxTriangles < 1 || !(o.snapMaxVoxels > 0) || o.snapNewtonSteps < 1 || !(o.walkMaxVoxels > 0))
         throw OptionError("topology_fit: need epsilon > 0, minEdge >= 0, uniformSteps, adaptiveRounds and relaxRounds "
-                          ">= 0, maxTriangles >= 1, snapMaxVoxels > 0, snapNewtonSteps >= 1");
+                          ">= 0, maxTriangles >= 1, snapMaxVoxels > 0, snapNewtonSteps >= 1, walkMaxVoxels > 0");
     if (h.baseMesh().triangleCount() != map.base.triangleCount())
         throw InternalError("topology_fit: the hierarchy is not built on the map's base mesh (a bug)");
     TopologyFitStats st;

@@ -21,6 +21,7 @@
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/hierarchy.h"
 #include "vdb_isofit/relax.h"
+#include "vdb_isofit/unfold.h"
 
 #include <cstddef>
 
@@ -36,7 +37,11 @@ struct TopologyFitOptions
     size_t maxTriangles = 20000000; ///< no pass makes the leaf mesh exceed this (it refines the worst first), >= 1
     double snapMaxVoxels = 1.0;  ///< a snap onto S^0 moves a point at most this far, voxels of level 0; > 0
     int snapNewtonSteps = 5;     ///< Newton steps of the snap, >= 1
+    /// landing (at the end, topology_fit.cpp finish()): a vertex off S^0 whose snap is refused walks to
+    /// the nearest point of S^0 within this, voxels of level 0, on a sheet facing its patch's way; > 0
+    double walkMaxVoxels = 2.0;
     RelaxOptions relaxation;     ///< relax.h
+    UnfoldOptions unfold;        ///< fold repair at the end (unfold.h; maxPasses 0 = off)
 };
 
 struct TopologyFitStats
@@ -46,7 +51,12 @@ struct TopologyFitStats
     size_t placed = 0;            ///< vertex placements (all rounds)
     size_t snapped = 0;           ///< of which ended on S^0
     size_t snapRefused = 0;       ///< of which stayed on the fine mesh (no snap within the bound)
-    size_t lastRefused = 0;       ///< vertices of the output not on S^0 (their snap was refused)
+    size_t lastRefused = 0;       ///< vertices of the output not on S^0 (first order > 1e-3 voxel after landing)
+    int landings = 0;             ///< landing passes that found vertices off S^0 (0 or 1)
+    size_t landed = 0;            ///< vertices the landing put on S^0
+    bool landingKept = false;     ///< the landing was kept (it left no more folded edges after the repair)
+    size_t foldedBefore = 0;      ///< folded edges (UnfoldOptions::foldAngleDegrees) before the fold repair
+    size_t foldedAfter = 0;       ///< ... after it
     size_t undone = 0;            ///< vertex moves undone because they turned a triangle over
     size_t marked = 0;            ///< triangles above epsilon in the last marking
     std::string stopReason;       ///< why the adaptive passes stopped

@@ -173,4 +173,21 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
     return st;
 }
 
+std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,
+                                                     const LevelField& f)
+{
+    std::vector<unsigned char> against(mesh.triangles.size(), 0);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.triangles.size(), 2048),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                          const LevelField::Sampler smp(f);
+                          for (size_t t = r.begin(); t != r.end(); ++t) {
+                              const Tri& tri = mesh.triangles[t];
+                              const Vec3 a = points[tri[0]], b = points[tri[1]], c = points[tri[2]];
+                              const Vec3 n = (b - a).cross(c - a);
+                              against[t] = n.dot(smp.phiGradient((a + b + c) / 3.0)) < 0.0;
+                          }
+                      });
+    return against;
+}
+
 } // namespace vdb_isofit

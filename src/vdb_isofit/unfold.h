@@ -50,6 +50,13 @@ struct UnfoldStats
 UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField& field,
                    const UnfoldOptions& options = {});
 
+/// Triangles (positions `points`) whose normal points against grad phi of `field` at their centroid:
+/// turned over with respect to the surface (a pleat of the mesh lying on S^l). Callers of undo_flips()
+/// exempt them (its `mayTurn`), so that a move turning them back the right way is kept (undoing it would
+/// lock the pleat in). One entry per triangle. Parallel, deterministic. Cost O(triangles) gradient samples.
+std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,
+                                                     const LevelField& field);
+
 /// Edges of `mesh` (positions `points`) whose triangles' normals make an angle above foldAngleDegrees.
 size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
                           double foldAngleDegrees);
