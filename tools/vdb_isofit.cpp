@@ -59,10 +59,10 @@ const char* kUsage =
     "  --write-pyramid FILE.vdb write every pyramid level and distance field (level 0: density and\n"
     "                           surface, as Blender and Houdini expect; then density_l<l>, distance_l<l>)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
-    "  --path paper|auto|topology  coarse-to-fine route (default paper: the paper's pyramid; auto: the\n"
-    "                           pyramid unless the topology guard refused levels or its max error exceeds\n"
-    "                           1 voxel, then a base map of the full-resolution surface, which keeps its\n"
-    "                           topology but not yet the triangle shape; topology: always the base map)\n"
+    "  --path paper|auto|topology  coarse-to-fine route (default auto: the paper's pyramid, kept when its\n"
+    "                           max error is <= 1 voxel and every vertex projected, else also a base map of\n"
+    "                           the full-resolution surface, which keeps its topology, and the output closer\n"
+    "                           to S^0; paper: always the pyramid; topology: always the base map)\n"
     "  --coarsen-base           (with --path paper) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
     "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
     "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
@@ -101,7 +101,7 @@ struct CliOptions
     std::string baseMesh;               ///< --base-mesh FILE
     bool resampleAnisotropic = false;   ///< --resample-anisotropic
     bool coarsenBase = false;           ///< --coarsen-base
-    std::string path;                   ///< --path, empty = paper
+    std::string path;                   ///< --path, empty = auto
     bool quiet = false;
     bool help = false;
     bool version = false;
