@@ -262,7 +262,7 @@ SignificantTopology significant_topology(const Mesh& mesh, double speckFraction)
     return r;
 }
 
-SoakResult run_soak_case(const SoakCase& c)
+SoakResult run_soak_case(const SoakCase& c, const std::function<void(const std::string&)>& progress, Mesh* meshOut)
 {
     SoakResult r;
     try {
@@ -282,8 +282,15 @@ SoakResult run_soak_case(const SoakCase& c)
         r.mc = significant_topology(ref);
         r.mcTriangles = ref.triangleCount();
 
-        const FitResult fit = extract(vol, ExtractOptions{});
+        ExtractOptions eo;
+        eo.fit.progress = progress;
+        const FitResult fit = extract(vol, eo);
         const Mesh& m = fit.mesh;
+        if (meshOut) *meshOut = m;
+        r.path = fit.stats.path;
+        r.pathReason = fit.stats.pathReason;
+        r.foldedBeforeRepair = fit.stats.foldedEdgesBeforeRepair;
+        r.foldedAfterRepair = fit.stats.foldedEdgesAfterRepair;
         r.triangles = m.triangleCount();
         r.levels = fit.stats.levels;
         r.maxErrorVoxels = fit.stats.error.maxVoxels;

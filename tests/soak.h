@@ -15,6 +15,7 @@
 #include <openvdb/openvdb.h>
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -49,10 +50,14 @@ struct SoakResult
     double maxErrorVoxels = 0.0;   ///< extract()'s face-sample maximum |d^0|, voxels of level 0
     size_t triangles = 0, mcTriangles = 0;
     int levels = 0;
+    std::string path, pathReason;  ///< the path extract() kept (FitStats::path) and why
+    size_t foldedBeforeRepair = 0, foldedAfterRepair = 0; ///< FitStats' fold-repair figures of that path
 };
 
 /// Mesh the case with default ExtractOptions and check it (see the file comment). Never throws: an
-/// exception is a failure with its message.
-SoakResult run_soak_case(const SoakCase& c);
+/// exception is a failure with its message. `progress` (optional) receives extract()'s progress lines
+/// (vdb_isofit_soak --verbose); `meshOut` (optional) receives the output mesh (--dump).
+SoakResult run_soak_case(const SoakCase& c, const std::function<void(const std::string&)>& progress = {},
+                         Mesh* meshOut = nullptr);
 
 } // namespace vdb_isofit::test
