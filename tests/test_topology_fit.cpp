@@ -15,6 +15,7 @@
 #include <tbb/global_control.h>
 
 #include <cmath>
+#include <iomanip>
 #include <limits>
 
 using namespace vdb_isofit;
@@ -165,6 +166,7 @@ TestShape slotted_block(double h)
 
 TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep gap", "[topology_fit]")
 {
+    int fallbacks = 0;
     for (double h : {0.005, 1.0, 3.7}) {
         const TestShape shape = slotted_block(h);
         const Volume vol = make_volume(h == 1.0 ? make_level_set_grid(shape, h) : make_fog_grid(shape, h));
@@ -172,21 +174,31 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
         paperOnly.path = FitPath::Paper;
         const FitResult paper = extract(vol, paperOnly);
         const FitResult r = extract(vol, ExtractOptions{}); // Auto is the default
-        INFO("voxel " << h << ": paper levels " << paper.stats.levels << ", max error " << paper.stats.error.maxVoxels
+        INFO(std::setprecision(10) << "voxel " << h << ": paper levels " << paper.stats.levels << ", max error " << paper.stats.error.maxVoxels << " vertex " << paper.stats.error.vertexMaxVoxels << " folds " << paper.stats.foldedEdgesBeforeRepair << "->" << paper.stats.foldedEdgesAfterRepair
                       << " voxels, " << paper.stats.projectionFailures << " failed; auto: " << r.stats.path << " ("
                       << r.stats.pathReason << "), max error " << r.stats.error.maxVoxels << ", "
                       << r.stats.projectionFailures << " off S^0");
-        // the paper path misses S^0 over the slot (measured: 2 levels, max 1.02-1.13 voxels)
+        // the paper path misses S^0 over the slot at 0.005 and 3.7 (measured: 2 levels, max 1.02-1.13 voxels);
+        // at 1 (a level set), since the fold repair's wider candidates (unfold.h), it meets the bound: 1.000
+        // voxel, a face sample on a box edge exactly 1 voxel from S^0, and Auto keeps it
         CHECK(paper.stats.levels > 1);
-        CHECK(paper.stats.error.maxVoxels > 1.0);
-        // so Auto ran both and took the one closer to S^0 (the sharp box edges keep the topology path's
-        // maximum above 1 voxel too: measured 1.04-2.5; at 3.7 it is the topology path's, 1.0378 -> less)
-        CHECK(r.stats.pathReason.find("misses S^0") != std::string::npos);
-        CHECK(r.stats.paperMaxErrorVoxels >= paper.stats.error.maxVoxels);
-        CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
+        const bool misses = paper.stats.error.maxVoxels > 1.0 || paper.stats.projectionFailures > 0;
+        if (h != 1.0) CHECK(misses);
+        fallbacks += misses;
         const double miss = std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels);
-        CHECK(miss <= r.stats.paperMaxErrorVoxels + 1e-9);
-        CHECK(miss == Approx(r.stats.path == "topology" ? r.stats.topologyMaxErrorVoxels : r.stats.paperMaxErrorVoxels));
+        if (misses) {
+            // so Auto ran both and took the one closer to S^0 (the sharp box edges keep the topology path's
+            // maximum above 1 voxel too: measured 1.04-2.5; at 3.7 it is the topology path's, 1.0378 -> less)
+            CHECK(r.stats.pathReason.find("misses S^0") != std::string::npos);
+            CHECK(r.stats.paperMaxErrorVoxels >= paper.stats.error.maxVoxels);
+            CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
+            CHECK(miss <= r.stats.paperMaxErrorVoxels + 1e-9);
+            CHECK(miss == Approx(r.stats.path == "topology" ? r.stats.topologyMaxErrorVoxels : r.stats.paperMaxErrorVoxels));
+        } else {
+            CHECK(r.stats.path == "paper");
+            CHECK(r.stats.pathReason.find("reaches S^0") != std::string::npos);
+            CHECK(miss <= 1.0);
+        }
         if (r.stats.path == "paper") CHECK(r.mesh.points == paper.mesh.points);
         const ValidationReport rep = validate(r.mesh, ValidateOptions{0.0, 180.0, false});
         INFO(rep.message);
@@ -197,6 +209,7 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
         CHECK(topo.euler == 2);
         CHECK(r.stats.error.maxVoxels <= 3.0);
     }
+    CHECK(fallbacks >= 2);
 }
 
 TEST_CASE("topology path: auto keeps the paper path where it reaches S^0", "[topology_fit]")

@@ -3,6 +3,7 @@
 // 1 and 3.7.
 #include "helpers.h"
 #include "mesh_fixtures.h"
+#include "soak.h"
 
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
@@ -56,6 +57,56 @@ TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unf
         double worst = 0.0;
         for (const Vec3& p : m.points) worst = std::max(worst, std::abs(first_order_distance(smp, p)));
         CHECK(worst < 1e-3 * h);
+    }
+}
+
+TEST_CASE("move_unless_folding keeps a landing that opens no pleat and refuses one that does", "[unfold]")
+{
+    for (const double h : {0.005, 1.0, 3.7}) {
+        CAPTURE(h);
+        const double R = 12.0 * h;
+        const Volume vol = make_volume(make_level_set_grid(sphere_shape(R), openvdb::math::Transform::createLinearTransform(h)));
+        const LevelField f0 = build_distance_field(vol.phi, 0);
+        Mesh m = fixtures::sphere_uv(24, 12, R);
+        REQUIRE(project(m, f0).failed == 0);
+        const Adjacency adj = Adjacency::build(m);
+        const double angle = UnfoldOptions{}.foldAngleDegrees;
+        const LevelField::Sampler smp(f0);
+        // Vertex v: a target past its neighbour w (the pleat of the test above) and one a fifth of the way
+        // to w (both on S^0); vertex u (far from v): a small move along the surface.
+        const int v = 1 + 5 * 24, w = 1 + 6 * 24, u = 13 + 3 * 24;
+        Vec3 pleat, near, small;
+        REQUIRE(smp.surfaceFoot(m.points[w] + 0.5 * (m.points[w] - m.points[v]), 2.0 * h, pleat));
+        REQUIRE(smp.surfaceFoot(m.points[v] + 0.2 * (m.points[w] - m.points[v]), 2.0 * h, near));
+        REQUIRE(smp.surfaceFoot(m.points[u] + 0.1 * (m.points[u + 1] - m.points[u]), 2.0 * h, small));
+        {
+            std::vector<Vec3> P = m.points;
+            P[v] = pleat;
+            REQUIRE(count_folded_edges(m, adj, P, angle) > 0); // the target really folds
+        }
+        std::vector<Vec3> P = m.points;
+        CHECK(move_unless_folding(m, adj, P, {v, u}, {pleat, small}, angle, h, 2.0) == 1);
+        CHECK(P[v] == m.points[v]);
+        CHECK(P[u] == small);
+        CHECK(count_folded_edges(m, adj, P, angle) == 0);
+        CHECK(move_unless_folding(m, adj, P, {v}, {near}, angle, h, 2.0) == 1);
+        CHECK(P[v] == near);
+        CHECK_THROWS_AS(move_unless_folding(m, adj, P, {v, u}, {near}, angle, h, 2.0), InternalError);
+    }
+}
+
+TEST_CASE("unfold: the soak's pleats that the ring centroid alone left folded", "[unfold]")
+{
+    // Random volumes of the soak (soak.h) whose output kept a folded edge when the repair tried the ring
+    // centroid only (1, 0.5 and 0 of the way): blobs (fog 628, level set 120), a noisy blob (596), two
+    // anisotropic fog blobs (762); the paper path kept for 596 and 628, the topology path for 120 and 762.
+    // With the spoke midpoints and star centroids every output is valid (no folded edge at validate()'s angle).
+    for (const uint64_t seed : {120u, 596u, 628u, 762u}) {
+        const SoakCase c = make_soak_case(seed);
+        const SoakResult r = run_soak_case(c);
+        INFO("seed " << seed << ": " << c.description << " | path " << r.path << " | " << r.failure);
+        CHECK(r.ok);
+        CHECK(r.foldedAfterRepair <= r.foldedBeforeRepair);
     }
 }
 

@@ -75,6 +75,30 @@ bool star_degenerate(const Mesh& mesh, const Adjacency& adj, const std::vector<V
     return false;
 }
 
+/// Smallest angle of the triangles around v, degrees (0 for a degenerate one).
+double star_min_angle(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v)
+{
+    double mn = 180.0;
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
+        const Tri& t = mesh.triangles[adj.ringFaces[i]];
+        for (int k = 0; k < 3; ++k) {
+            const Vec3 a = P[t[(k + 1) % 3]] - P[t[k]], b = P[t[(k + 2) % 3]] - P[t[k]];
+            const double l = a.length() * b.length();
+            if (!(l > 0.0)) return 0.0;
+            mn = std::min(mn, std::acos(std::max(-1.0, std::min(1.0, a.dot(b) / l))) * 180.0 / M_PI);
+        }
+    }
+    return mn;
+}
+
+/// A move of v may not make a sliver: its star's smallest angle must stay at least the smaller of what it
+/// was and minAngle (measured: the spoke-midpoint candidates alone took armadillo_ls's smallest output angle
+/// from 0.25 to 6e-5 degrees, a triangle validate() calls zero-area).
+bool star_sliver(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double oldMin, double minAngle)
+{
+    return star_min_angle(mesh, adj, P, v) < std::min(oldMin, minAngle);
+}
+
 /// Vertices of the folded edges' triangles, ascending.
 std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, double cosFold,
                                size_t* folded)
@@ -126,6 +150,8 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
     if (!(o.foldAngleDegrees > 90.0 && o.foldAngleDegrees <= 180.0))
         throw OptionError("unfold: fold angle must be in (90, 180] degrees, got " + std::to_string(o.foldAngleDegrees));
     if (o.maxPasses < 0) throw OptionError("unfold: passes must be >= 0");
+    if (!(o.minAngleDegrees >= 0.0 && o.minAngleDegrees < 60.0))
+        throw OptionError("unfold: minimum angle must be in [0, 60) degrees, got " + std::to_string(o.minAngleDegrees));
     if (!(o.footRadiusVoxels > 0.0))
         throw OptionError("unfold: foot radius must be > 0 voxels, got " + std::to_string(o.footRadiusVoxels));
     UnfoldStats st;
@@ -136,6 +162,7 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
     const LevelField::Sampler smp(field);
     std::vector<int> verts = fold_vertices(mesh, adj, P, cosFold, &st.foldedBefore);
     st.foldedAfter = st.foldedBefore;
+    std::vector<Vec3> cand;
     for (int pass = 0; pass < o.maxPasses && st.foldedAfter > 0; ++pass) {
         ++st.passes;
         size_t moved = 0;
@@ -147,15 +174,29 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
             c /= double(e - s);
             const Vec3 old = P[v];
             Score best = star_score(mesh, adj, P, v, cosFold);
+            const double oldMin = star_min_angle(mesh, adj, P, v);
             Vec3 bestPos = old;
             // The centroid, halfway to it (a full step can overshoot on a thin ring), and the vertex's own
             // foot (a vertex the projection left off S^0).
-            for (const double w : {1.0, 0.5, 0.0}) {
+            // Candidates, each walked onto S^0: the vertex's own foot (a vertex the projection left off S^0),
+            // the ring centroid and four points on the way to it (a full step can overshoot on a thin ring),
+            // the midpoint of every spoke and the centroid of every star triangle (a pleat whose ring is
+            // lopsided opens towards one side only; the centroid then moves the vertex the wrong way).
+            cand.clear();
+            for (const double w : {1.0, 0.75, 0.5, 0.25, 0.0}) cand.push_back(old + w * (c - old));
+            for (int i = s; i < e; ++i) {
+                const Vec3& w0 = P[adj.ring[i]];
+                const Vec3& w1 = P[adj.ring[s + (i - s + 1) % (e - s)]];
+                cand.push_back(0.5 * (old + w0));
+                cand.push_back((old + w0 + w1) / 3.0);
+            }
+            for (const Vec3& q : cand) {
                 Vec3 foot;
-                if (!smp.surfaceFoot(old + w * (c - old), o.footRadiusVoxels * h, foot)) continue;
+                if (!smp.surfaceFoot(q, o.footRadiusVoxels * h, foot)) continue;
                 P[v] = foot;
                 const Score sc = star_score(mesh, adj, P, v, cosFold);
-                if (sc.better_than(best) && !star_degenerate(mesh, adj, P, v, minArea2)) {
+                if (sc.better_than(best) && !star_degenerate(mesh, adj, P, v, minArea2) &&
+                    !star_sliver(mesh, adj, P, v, oldMin, o.minAngleDegrees)) {
                     best = sc;
                     bestPos = foot;
                 }
@@ -171,6 +212,29 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
         if (moved == 0) break;
     }
     return st;
+}
+
+size_t move_unless_folding(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& P, const std::vector<int>& vertices,
+                           const std::vector<Vec3>& targets, double foldAngleDegrees, double voxelSize,
+                           double minAngleDegrees)
+{
+    if (targets.size() != vertices.size()) throw InternalError("move_unless_folding: one target per vertex (a bug)");
+    const double cosFold = std::cos(foldAngleDegrees * M_PI / 180.0);
+    const double minArea2 = std::pow(1e-6 * voxelSize * voxelSize, 2);
+    size_t kept = 0;
+    for (size_t i = 0; i < vertices.size(); ++i) {
+        const int v = vertices[i];
+        const Vec3 old = P[v];
+        const int before = star_score(mesh, adj, P, v, cosFold).folded;
+        const double oldMin = star_min_angle(mesh, adj, P, v);
+        P[v] = targets[i];
+        if (star_score(mesh, adj, P, v, cosFold).folded > before || star_degenerate(mesh, adj, P, v, minArea2) ||
+            star_sliver(mesh, adj, P, v, oldMin, minAngleDegrees))
+            P[v] = old;
+        else
+            kept += P[v] != old;
+    }
+    return kept;
 }
 
 std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,

@@ -11,11 +11,16 @@
 /// pleat) do not undo it.
 ///
 /// The repair moves vertices only (the semi-regular connectivity is kept): every vertex of a folded edge's
-/// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat), halfway
-/// to it, and where it is, each walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the move is kept only
-/// when the largest fold angle among the edges around the vertex goes down and no triangle of its star turns
-/// over or degenerates. Passes repeat while folds remain and a pass changed something. Serial in vertex order
-/// (folds are few): deterministic. Cost O(triangles) per pass to find the folds, plus O(folds).
+/// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat), at
+/// four points on the way to it, where it is, at the midpoint of each spoke and at the centroid of each star
+/// triangle, each walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the best
+/// move is kept only when the star's folded edges get fewer or its largest fold angle goes down and no
+/// triangle of its star degenerates or becomes a sliver (UnfoldOptions::minAngleDegrees). Passes repeat while folds remain and a pass changed something. Serial
+/// in vertex order (folds are few): deterministic. Cost O(triangles) per pass to find the folds, plus
+/// O(folds x valence^2) for the candidates.
+/// Measured on the soak's 1000 volumes: with the ring-centroid candidates only (1, 0.5, 0 of the way) 990
+/// valid, 9 with a folded edge left; with the spoke midpoints and star centroids too, 994, none folded among
+/// the isotropic ones (the 6 left: 5 above 1 voxel of error, 1 anisotropic fold).
 
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/mesh.h"
@@ -34,6 +39,9 @@ struct UnfoldOptions
     double foldAngleDegrees = 120.0;
     int maxPasses = 20;             ///< passes over the folded edges, >= 0 (0 = off)
     double footRadiusVoxels = 1.5;  ///< the moved vertex must reach S^0 within this, voxels of level 0, > 0
+    /// a move may not take its star's smallest angle below the smaller of this and what it was, degrees,
+    /// [0, 60) (no slivers: validate() calls a near-zero-area triangle degenerate)
+    double minAngleDegrees = 2.0;
 };
 
 struct UnfoldStats
@@ -56,6 +64,16 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField
 /// lock the pleat in). One entry per triangle. Parallel, deterministic. Cost O(triangles) gradient samples.
 std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,
                                                      const LevelField& field);
+
+/// Move each vertex of `vertices` (in the given order) to the same entry of `targets`, unless that adds a
+/// folded edge (foldAngleDegrees) among the edges around it, degenerates a triangle of its star (area
+/// below 1e-6 voxel^2 of `voxelSize`) or takes its star's smallest angle below the smaller of what it was
+/// and minAngleDegrees: the per-vertex landing of topology_fit.h. Serial (the list is short),
+/// deterministic. Returns the moves kept. Cost O(valence) edge tests per vertex. Precondition: closed manifold
+/// oriented mesh, adj = Adjacency::build(mesh), targets.size() == vertices.size().
+size_t move_unless_folding(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& points,
+                           const std::vector<int>& vertices, const std::vector<Vec3>& targets,
+                           double foldAngleDegrees, double voxelSize, double minAngleDegrees);
 
 /// Edges of `mesh` (positions `points`) whose triangles' normals make an angle above foldAngleDegrees.
 size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
