@@ -19,8 +19,9 @@
 /// in vertex order (folds are few): deterministic. Cost O(triangles) per pass to find the folds, plus
 /// O(folds x valence^2) for the candidates.
 /// Measured on the soak's 1000 volumes: with the ring-centroid candidates only (1, 0.5, 0 of the way) 990
-/// valid, 9 with a folded edge left; with the spoke midpoints and star centroids too, 994, none folded among
-/// the isotropic ones (the 6 left: 5 above 1 voxel of error, 1 anisotropic fold).
+/// valid, 9 with a folded edge left; with the spoke midpoints and star centroids too, 994 (the 6 left are
+/// above 1 voxel of error; 2 of them, anisotropic, 708 and 857, also keep a folded edge in world space,
+/// which they did not without the sliver guard: 0.2 degrees kept 857 fold-free, but no value kept both).
 
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/mesh.h"
