@@ -19,15 +19,32 @@
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
 
+namespace {
+
+/// A level-set sphere of radius 12 voxels of size h and a 24 x 12 latitude-longitude mesh projected onto
+/// its S^0 (no folds).
+struct SphereOnS0
+{
+    explicit SphereOnS0(double h)
+        : vol(make_volume(make_level_set_grid(sphere_shape(12.0 * h), openvdb::math::Transform::createLinearTransform(h)))),
+          f0(build_distance_field(vol.phi, 0)), mesh(fixtures::sphere_uv(24, 12, 12.0 * h))
+    {
+        REQUIRE(project(mesh, f0).failed == 0);
+    }
+    Volume vol;
+    LevelField f0;
+    Mesh mesh;
+};
+
+} // namespace
+
 TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unfold]")
 {
     for (const double h : {0.005, 1.0, 3.7}) {
         CAPTURE(h);
-        const double R = 12.0 * h;
-        const Volume vol = make_volume(make_level_set_grid(sphere_shape(R), openvdb::math::Transform::createLinearTransform(h)));
-        const LevelField f0 = build_distance_field(vol.phi, 0);
-        Mesh m = fixtures::sphere_uv(24, 12, R);
-        REQUIRE(project(m, f0).failed == 0);
+        const SphereOnS0 sp(h);
+        const LevelField& f0 = sp.f0;
+        Mesh m = sp.mesh;
         const Adjacency adj = Adjacency::build(m);
         CHECK(count_folded_edges(m, adj, m.points, UnfoldOptions{}.foldAngleDegrees) == 0);
         {
@@ -64,11 +81,9 @@ TEST_CASE("move_unless_folding keeps a landing that opens no pleat and refuses o
 {
     for (const double h : {0.005, 1.0, 3.7}) {
         CAPTURE(h);
-        const double R = 12.0 * h;
-        const Volume vol = make_volume(make_level_set_grid(sphere_shape(R), openvdb::math::Transform::createLinearTransform(h)));
-        const LevelField f0 = build_distance_field(vol.phi, 0);
-        Mesh m = fixtures::sphere_uv(24, 12, R);
-        REQUIRE(project(m, f0).failed == 0);
+        const SphereOnS0 sp(h);
+        const LevelField& f0 = sp.f0;
+        Mesh m = sp.mesh;
         const Adjacency adj = Adjacency::build(m);
         const double angle = UnfoldOptions{}.foldAngleDegrees;
         const LevelField::Sampler smp(f0);
