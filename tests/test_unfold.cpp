@@ -77,39 +77,6 @@ TEST_CASE("unfold opens a pleat on S^0 and leaves a fold-free mesh alone", "[unf
     }
 }
 
-TEST_CASE("move_unless_folding keeps a landing that opens no pleat and refuses one that does", "[unfold]")
-{
-    for (const double h : {0.005, 1.0, 3.7}) {
-        CAPTURE(h);
-        const SphereOnS0 sp(h);
-        const LevelField& f0 = sp.f0;
-        Mesh m = sp.mesh;
-        const Adjacency adj = Adjacency::build(m);
-        const double angle = UnfoldOptions{}.foldAngleDegrees;
-        const LevelField::Sampler smp(f0);
-        // Vertex v: a target past its neighbour w (the pleat of the test above) and one a fifth of the way
-        // to w (both on S^0); vertex u (far from v): a small move along the surface.
-        const int v = 1 + 5 * 24, w = 1 + 6 * 24, u = 13 + 3 * 24;
-        Vec3 pleat, near, small;
-        REQUIRE(smp.surfaceFoot(m.points[w] + 0.5 * (m.points[w] - m.points[v]), 2.0 * h, pleat));
-        REQUIRE(smp.surfaceFoot(m.points[v] + 0.2 * (m.points[w] - m.points[v]), 2.0 * h, near));
-        REQUIRE(smp.surfaceFoot(m.points[u] + 0.1 * (m.points[u + 1] - m.points[u]), 2.0 * h, small));
-        {
-            std::vector<Vec3> P = m.points;
-            P[v] = pleat;
-            REQUIRE(count_folded_edges(m, adj, P, angle) > 0); // the target really folds
-        }
-        std::vector<Vec3> P = m.points;
-        CHECK(move_unless_folding(m, adj, P, {v, u}, {pleat, small}, angle, h, 2.0) == 1);
-        CHECK(P[v] == m.points[v]);
-        CHECK(P[u] == small);
-        CHECK(count_folded_edges(m, adj, P, angle) == 0);
-        CHECK(move_unless_folding(m, adj, P, {v}, {near}, angle, h, 2.0) == 1);
-        CHECK(P[v] == near);
-        CHECK_THROWS_AS(move_unless_folding(m, adj, P, {v, u}, {near}, angle, h, 2.0), InternalError);
-    }
-}
-
 TEST_CASE("unfold: the soak's pleats that the ring centroid alone left folded", "[unfold]")
 {
     // Random volumes of the soak (soak.h) whose output kept a folded edge when the repair tried the ring

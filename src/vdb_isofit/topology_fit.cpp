@@ -170,18 +170,15 @@ public:
         return left;
     }
 
-    /// The end of the fit: the fold repair (unfold.h, as after the paper path's final projection) of three
-    /// candidates, and the one with the fewest folded edges (at validate()'s angle) kept, on a tie the one
-    /// with fewer vertices off S^0 (then the earlier):
-    ///   - as fitted (the vertices whose snap was refused stay on the fine mesh);
-    ///   - every vertex off S^0 landed (land());
-    ///   - each vertex off S^0 landed unless that adds a folded edge around it (move_unless_folding(), in
-    ///     vertex order), so the landings that open no pleat are kept even where others would.
-    /// Measured: on bunny_ls 47 vertices by the ears stayed up to 1.43 voxels inside S^0 (undo_flips() kept
-    /// sending them back to a split's midpoint); landed and repaired, 0 off S^0, 0 folds, max error 1.42 ->
-    /// 0.20 voxels. On the perforated test shell the landing of all left 2-3x the folds the repair could take
-    /// out. Soak seed 505 (a noisy blob): landing all 37 vertices off S^0 left 58 folded edges after the
-    /// repair, the fit as it was 0 but a maximum error of 1.5 voxels.
+    /// The end of the fit: the fold repair (unfold.h, as after the paper path's final projection) without
+    /// and with a landing of the vertices left off S^0 first; the landing is kept unless it leaves more
+    /// folded edges (at validate()'s angle). Measured: on bunny_ls 47 vertices by the ears stayed up to 1.43 voxels inside S^0
+    /// (undo_flips() kept sending them back to a split's midpoint); landed and repaired, 0 off S^0, 0 folds,
+    /// max error 1.42 -> 0.20 voxels. On the perforated test shell the landing left 2-3x the folds the
+    /// repair could take out, so there it is not kept. Tried on the soak's 1000 volumes: a third candidate
+    /// landing each vertex unless that adds a folded edge around it gave the same 994 valid and the same
+    /// failing seeds (soak seed 505: 25 of 26 vertices stay off, every landing folds its star), so it is not
+    /// here.
     void finish()
     {
         if (o.unfold.maxPasses == 0) {
@@ -193,42 +190,24 @@ public:
         const UnfoldStats plain = unfold(h.mesh(), h.points(), f0, o.unfold);
         st.foldedBefore = plain.foldedBefore;
         st.foldedAfter = plain.foldedAfter;
-        const std::vector<int> off = offSurface();
-        if (off.empty()) return;
+        if (offSurface().empty()) return;
         // Folds are compared at validate()'s angle (the output's invariant check): at the repair's own 120
         // degrees the landing's few extra near-folds would veto it where it takes the error below 1 voxel
         // (armadillo_ls: max 2.17 -> 0.83 voxels against the primal reference, 8 -> 11 folded edges).
         const Adjacency adj = Adjacency::build(h.mesh());
         const double foldAngle = ValidateOptions{}.foldAngleDegrees;
-        struct Candidate
-        {
-            std::vector<Vec3> points;
-            UnfoldStats repair;
-            size_t folds = 0, off = 0;
-            bool landed = false;
-        };
-        auto candidate = [&](const UnfoldStats& us, bool landed) {
-            return Candidate{h.points(), us, count_folded_edges(h.mesh(), adj, h.points(), foldAngle), offSurface().size(), landed};
-        };
-        std::vector<Candidate> cands;
-        cands.push_back(candidate(plain, false));
+        const size_t plainFolds = count_folded_edges(h.mesh(), adj, h.points(), foldAngle);
+        const std::vector<Vec3> repaired = h.points();
         h.points() = start;
         land();
-        std::vector<Vec3> targets(off.size());
-        for (size_t i = 0; i < off.size(); ++i) targets[i] = h.points()[off[i]];
-        cands.push_back(candidate(unfold(h.mesh(), h.points(), f0, o.unfold), true));
-        h.points() = start;
-        move_unless_folding(h.mesh(), adj, h.points(), off, targets, o.unfold.foldAngleDegrees, f0.voxelSize,
-                            o.unfold.minAngleDegrees);
-        cands.push_back(candidate(unfold(h.mesh(), h.points(), f0, o.unfold), true));
-        size_t best = 0;
-        for (size_t k = 1; k < cands.size(); ++k)
-            if (cands[k].folds < cands[best].folds || (cands[k].folds == cands[best].folds && cands[k].off < cands[best].off))
-                best = k;
-        h.points() = cands[best].points;
-        st.foldedBefore = cands[best].repair.foldedBefore;
-        st.foldedAfter = cands[best].repair.foldedAfter;
-        st.landingKept = cands[best].landed;
+        const UnfoldStats landed = unfold(h.mesh(), h.points(), f0, o.unfold);
+        if (count_folded_edges(h.mesh(), adj, h.points(), foldAngle) <= plainFolds) {
+            st.foldedBefore = landed.foldedBefore;
+            st.foldedAfter = landed.foldedAfter;
+            st.landingKept = true;
+        } else {
+            h.points() = repaired;
+        }
     }
 
     void relaxRounds()

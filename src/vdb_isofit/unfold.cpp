@@ -214,29 +214,6 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
     return st;
 }
 
-size_t move_unless_folding(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& P, const std::vector<int>& vertices,
-                           const std::vector<Vec3>& targets, double foldAngleDegrees, double voxelSize,
-                           double minAngleDegrees)
-{
-    if (targets.size() != vertices.size()) throw InternalError("move_unless_folding: one target per vertex (a bug)");
-    const double cosFold = std::cos(foldAngleDegrees * M_PI / 180.0);
-    const double minArea2 = std::pow(1e-6 * voxelSize * voxelSize, 2);
-    size_t kept = 0;
-    for (size_t i = 0; i < vertices.size(); ++i) {
-        const int v = vertices[i];
-        const Vec3 old = P[v];
-        const int before = star_score(mesh, adj, P, v, cosFold).folded;
-        const double oldMin = star_min_angle(mesh, adj, P, v);
-        P[v] = targets[i];
-        if (star_score(mesh, adj, P, v, cosFold).folded > before || star_degenerate(mesh, adj, P, v, minArea2) ||
-            star_sliver(mesh, adj, P, v, oldMin, minAngleDegrees))
-            P[v] = old;
-        else
-            kept += P[v] != old;
-    }
-    return kept;
-}
-
 std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,
                                                      const LevelField& f)
 {

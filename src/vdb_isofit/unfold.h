@@ -66,16 +66,6 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField
 std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std::vector<Vec3>& points,
                                                      const LevelField& field);
 
-/// Move each vertex of `vertices` (in the given order) to the same entry of `targets`, unless that adds a
-/// folded edge (foldAngleDegrees) among the edges around it, degenerates a triangle of its star (area
-/// below 1e-6 voxel^2 of `voxelSize`) or takes its star's smallest angle below the smaller of what it was
-/// and minAngleDegrees: the per-vertex landing of topology_fit.h. Serial (the list is short),
-/// deterministic. Returns the moves kept. Cost O(valence) edge tests per vertex. Precondition: closed manifold
-/// oriented mesh, adj = Adjacency::build(mesh), targets.size() == vertices.size().
-size_t move_unless_folding(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& points,
-                           const std::vector<int>& vertices, const std::vector<Vec3>& targets,
-                           double foldAngleDegrees, double voxelSize, double minAngleDegrees);
-
 /// Edges of `mesh` (positions `points`) whose triangles' normals make an angle above foldAngleDegrees.
 size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
                           double foldAngleDegrees);
