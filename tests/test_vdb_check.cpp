@@ -162,6 +162,53 @@ TEST_CASE("check_vdb: every cut of a file fails at once, and hostile counts and 
     CHECK_THAT(message_of([&] { check(bad); }), Catch::Contains("offsets"));
 }
 
+TEST_CASE("check_vdb: the half-float flag is read from the grid's metadata, as OpenVDB reads it",
+          "[vdb_check][errors]")
+{
+    // OpenVDB decodes the values as halves by the grid's "is_saved_as_half_float" item, not by the
+    // descriptor's "_HalfFloat" suffix: a file whose item is altered makes it read float-sized blocks,
+    // and a size from the middle of the data once reached bloscFromStream (fuzz finding).
+    const TestShape shape = standard_shape(ShapeKind::Sphere, 24);
+    auto grid = make_fog_grid(shape, 1.0);
+    grid->setName("density");
+    const std::string item = std::string(openvdb::GridBase::META_SAVE_HALF_FLOAT) + std::string("\x04\0\0\0bool\x01\0\0\0", 12);
+    int n = 0;
+    for (uint32_t c : {uint32_t(openvdb::io::COMPRESS_NONE),
+                       uint32_t(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK),
+                       uint32_t(openvdb::io::COMPRESS_ZIP | openvdb::io::COMPRESS_ACTIVE_MASK)}) {
+        for (bool half : {false, true}) {
+            CAPTURE(c, half);
+            const std::string whole = slurp(write_grid("half_" + std::to_string(n++) + ".vdb", grid->deepCopy(), c, half));
+            REQUIRE(check(whole).grids[0].halfFloat == half);
+            const size_t at = whole.find(item);
+            REQUIRE(at != std::string::npos);
+            const size_t value = at + item.size();
+            REQUIRE(uint8_t(whole[value]) == (half ? 1 : 0));
+            // The flag says the other width: the values no longer fit the file's structure.
+            std::string bad = whole;
+            bad[value] = half ? 0 : 1;
+            CHECK_FALSE(message_of([&] { check(bad); }).empty());
+            const std::string path = temp_path("half_bad_" + std::to_string(n) + ".vdb");
+            spit(path, bad);
+            CHECK_THROWS_AS(read_volume(path), InputError);
+            // The item renamed: OpenVDB then takes the values for floats, and so does the check.
+            bad = whole;
+            bad[at + 6] = ']';
+            if (half) {
+                CHECK_FALSE(message_of([&] { check(bad); }).empty());
+                spit(path, bad);
+                CHECK_THROWS_AS(read_volume(path), InputError);
+            } else {
+                CHECK(check(bad).grids[0].halfFloat == false);
+            }
+            // A bool that is neither 0 nor 1.
+            bad = whole;
+            bad[value] = 2;
+            CHECK_THAT(message_of([&] { check(bad); }), Catch::Contains("of type bool holds the byte 2"));
+        }
+    }
+}
+
 TEST_CASE("check_vdb: 300 copies with bytes flipped, inserted or deleted near the header all end in an "
           "InputError or a volume",
           "[vdb_check][errors]")

@@ -191,8 +191,10 @@ void check_delayed_load(Cursor& c, uint32_t numBytes, uint64_t regionBytes, Dela
     c.unlimit(end);
 }
 
-/// MetaMap::readMeta: count, then per item name, type name, uint32 length and the value.
-void check_meta_map(Cursor& c, const char* what, uint64_t regionBytes, DelayedLoad* delayed)
+/// MetaMap::readMeta: count, then per item name, type name, uint32 length and the value. `saveHalf`, when
+/// given, receives the value of the last "is_saved_as_half_float" item (left alone when there is none).
+void check_meta_map(Cursor& c, const char* what, uint64_t regionBytes, DelayedLoad* delayed,
+                    bool* saveHalf = nullptr)
 {
     const uint32_t count = c.get<uint32_t>(what);
     // An item takes at least 12 bytes (three lengths).
@@ -209,11 +211,20 @@ void check_meta_map(Cursor& c, const char* what, uint64_t regionBytes, DelayedLo
             if (numBytes != uint32_t(fixed))
                 c.fail("metadata '" + name + "' of type " + type + " says " + std::to_string(numBytes) +
                        " bytes, the type holds " + std::to_string(fixed));
-            c.skip(numBytes, "metadata value");
+            const unsigned char* value = c.bytes(numBytes, "metadata value");
+            // BoolMetadata reads the byte straight into a bool: any other byte than 0 or 1 is no bool.
+            if (type == "bool" && value[0] > 1)
+                c.fail("metadata '" + name + "' of type bool holds the byte " + std::to_string(value[0]));
+            if (saveHalf && name == openvdb::GridBase::META_SAVE_HALF_FLOAT) {
+                if (type != "bool") c.fail("metadata '" + name + "' is of type " + type + ", not bool");
+                *saveHalf = value[0] != 0;
+            }
         } else if (type == openvdb::io::DelayedLoadMetadata::staticTypeName()) {
             DelayedLoad ignored;
             check_delayed_load(c, numBytes, regionBytes, delayed ? *delayed : ignored);
         } else {
+            if (saveHalf && name == openvdb::GridBase::META_SAVE_HALF_FLOAT)
+                c.fail("metadata '" + name + "' is of type " + type + ", not bool");
             // string, and unregistered types (read as raw bytes): exactly numBytes.
             c.skip(numBytes, "metadata value");
         }
@@ -387,7 +398,15 @@ void check_grid(Cursor& c, VdbGridLayout& g)
                                 openvdb::io::COMPRESS_BLOSC))
         c.fail("unknown compression flags " + std::to_string(compression));
     DelayedLoad delayed;
-    check_meta_map(c, "grid metadata count", uint64_t(g.endPos - g.gridPos), &delayed);
+    // Which values are halves: Archive::readGrid replaces the grid's metadata with the file's
+    // (MetaMap::readMeta clears first), and Grid::readTopology/readBuffers then take the flag from
+    // GridBase::saveFloatAsHalf(), the "is_saved_as_half_float" item, false when it is missing; the
+    // descriptor's "_HalfFloat" suffix is overridden. Checking by the suffix instead let a file whose
+    // item was altered send OpenVDB's bloscFromStream a size read from the middle of the data (fuzz
+    // finding, tests/fuzz/regressions/vdb_half_flag_name_altered_blosc_size.vdb).
+    bool saveHalf = false;
+    check_meta_map(c, "grid metadata count", uint64_t(g.endPos - g.gridPos), &delayed, &saveHalf);
+    g.halfFloat = saveHalf;
     check_map(c, 0);
     if (g.instance) {
         if (c.left() != 0) c.fail("an instance grid holds " + std::to_string(c.left()) + " bytes after its transform");
