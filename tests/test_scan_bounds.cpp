@@ -122,6 +122,11 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
          "announces 100000000000 bytes of compressed data but holds 2"},
         {"detached.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 512 512 512\nElementType = MET_FLOAT\nElementDataFile = /dev/zero\n",
          "holds only 0 bytes"},
+        // Slice lists and printf patterns: refused (MetaIO passes the pattern to sprintf as the format).
+        {"pattern.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = s%s%n%03d.raw 1 3 1\n",
+         "names its data as a pattern of slice files ('ElementDataFile = s%s%n%03d.raw 1 3 1')"},
+        {"list.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = LIST\n",
+         "names its data as a list of slice files (ElementDataFile = LIST), which vdb_isofit does not read; save"},
     };
     for (const auto& c : cases) {
         INFO(c.name);
@@ -147,6 +152,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"mha_data_file_nul_in_name_metaio_leak.mha", "announces 60 voxels (120 bytes) but its raw data holds only 0 bytes"},
         // "ElementDataFile\r<bytes> = Tr<bytes>": to MetaIO the (missing) file "Tr..."; the same leak.
         {"mha_data_file_name_after_cr_metaio_leak.mha", "announces 60 voxels (240 bytes) but its raw data holds only 0 bytes"},
+        // "ElementDataFile = LOCA%": a slice pattern to MetaIO, which leaked its stream and word list (9.3 KB)
+        // when the slice was missing; refused before ITK reads.
+        {"mha_data_file_pattern_metaio_leak.mha", "names its data as a pattern of slice files ('ElementDataFile = LOCA%')"},
     };
     for (const auto& c : cases) {
         INFO(c.file);

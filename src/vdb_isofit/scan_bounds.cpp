@@ -174,7 +174,18 @@ DataLayout meta_layout(const std::string& path, const std::string& head)
             if (r.value == "LOCAL" || r.value == "Local" || r.value == "local") {
                 d.dataStart = r.end;
             } else if (r.value.rfind("LIST", 0) == 0 || r.value.find('%') != std::string::npos) {
-                d.folderBound = true;
+                // A slice list or a printf pattern ("slice%03d.raw 1 40 1"). Refused, not bounded: MetaIO
+                // (ITK 5.2) hands the pattern to sprintf as the format (a hostile "%s%n" reads or writes
+                // through stray pointers), loops forever on a step of 0, leaks its stream and word list
+                // when a slice is missing (mha fuzz target: "ElementDataFile = LOCA%", 9.3 KB per file),
+                // and opens the header's folder itself when a LIST names no files, then meshes what the
+                // read gives.
+                throw InputError("'" + printable(path) + "' names its data as a " +
+                                 (r.value.rfind("LIST", 0) == 0 ? "list of slice files (ElementDataFile = LIST)"
+                                                                 : "pattern of slice files ('ElementDataFile = " +
+                                                                       printable(r.value) + "')") +
+                                 ", which vdb_isofit does not read; save the volume as one .mha, .nrrd or .nii "
+                                 "file (e.g. with ITK or 3D Slicer)");
             } else {
                 d.files.push_back(data_file(path, r.value));
             }
