@@ -149,9 +149,12 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"nrrd_gzip_bad_crc_teem_leak.nrrd", "has corrupt gzip data (zlib: incorrect data check, after 240 bytes)"},
         {"mha_ndims_4e29_metaio_hang.mha", "'NDims = 444444444444444444444444444443', which is not a dimension count from 1 to 10"},
         // ElementDataFile "LOC'<NUL>...%&...": MetaIO's file "LOC'" (missing; MetaIO leaked its ifstream).
-        {"mha_data_file_nul_in_name_metaio_leak.mha", "announces 60 voxels (120 bytes) but its raw data holds only 0 bytes"},
+        {"mha_data_file_nul_in_name_metaio_leak.mha", "/LOC'', which does not exist or cannot be opened"},
         // "ElementDataFile\r<bytes> = Tr<bytes>": to MetaIO the (missing) file "Tr..."; the same leak.
-        {"mha_data_file_name_after_cr_metaio_leak.mha", "announces 60 voxels (240 bytes) but its raw data holds only 0 bytes"},
+        {"mha_data_file_name_after_cr_metaio_leak.mha", "/Tr\\x91"},
+        // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3": no bytes announced, so only the open check
+        // stops it (MetaIO leaked its ifstream on the failed open).
+        {"mha_missing_data_file_zero_voxels_metaio_leak.mha", "names the data file '"},
         // "ElementDataFile = LOCA%": a slice pattern to MetaIO, which leaked its stream and word list (9.3 KB)
         // when the slice was missing; refused before ITK reads.
         {"mha_data_file_pattern_metaio_leak.mha", "names its data as a pattern of slice files ('ElementDataFile = LOCA%')"},

@@ -210,6 +210,25 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
     refuse.iso = 500.0;
     refuse.anisotropy = Anisotropy::Refuse;
     CHECK_THROWS_AS(make_volume(make_fog_grid(sphere_shape(9.0), xf), refuse), InputError);
+    // Anisotropic voxels too small for OpenVDB's cubic working transform (its maps refuse a determinant
+    // below 3e-15, so createLinearTransform(smallest voxel) throws): an InputError naming the fix, not
+    // OpenVDB's untyped ArithmeticError (vdb fuzz target). The input's own map is allowed (its determinant
+    // is 0.625 k); a smallest voxel of 5e-4 still reads.
+    auto grid = make_fog_grid(sphere_shape(9.0, c0), xf);
+    for (const double k : {1e-3, 1e-6}) {
+        CAPTURE(k);
+        auto g = grid->deepCopy();
+        auto thin = openvdb::math::Transform::createLinearTransform(1.0);
+        thin->preScale(openvdb::Vec3d(0.5, 0.5 * k, 1.25));
+        g->setTransform(thin);
+        if (k > 1e-5) {
+            CHECK(make_volume(g, VolumeOptions{"", 500.0}).voxelSize == Approx(0.5 * k));
+        } else {
+            CHECK_THROWS_AS(make_volume(g, VolumeOptions{"", 500.0}), InputError);
+            CHECK_THAT(message_of([&] { make_volume(g, VolumeOptions{"", 500.0}); }),
+                       Catch::Contains("OpenVDB cannot build a transform with voxels below"));
+        }
+    }
 }
 
 TEST_CASE("read_volume: a file cut anywhere in its voxel data is an InputError, a whole one reads exactly",

@@ -300,6 +300,14 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     if (d.encoding == Encoding::Unsupported)
         throw InputError(what + " has " + printable(d.encodingName) +
                          "-encoded data, which this build of ITK cannot read; re-save it raw or gzip-compressed");
+    // A named data file must open: MetaIO leaks its ifstream when the open fails (mha fuzz target:
+    // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3", which announces no bytes and so passed the size
+    // bound below), and the message is clearer here than ITK's.
+    for (const auto& f : d.files)
+        if (!std::ifstream(f, std::ios::binary).is_open())
+            throw InputError(what + " names the data file '" + printable(f.string()) +
+                             "', which does not exist or cannot be opened; put the data file next to the "
+                             "header, or correct the header's data file line");
     const long double announced = (long double)scan.voxels * (long double)scan.bytesPerVoxel;
     // The bytes that can hold data: the attached tail, the named files, or every file of the folder.
     std::vector<std::pair<fs::path, uint64_t>> sources; // file, offset of its data

@@ -450,6 +450,15 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         for (int c = 0; c < 3; ++c)
             if (r != c && std::abs(lin(r, c)) > 1e-9 * hmax) axisAligned = false;
     const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale() && axisAligned;
+    // OpenVDB's linear maps refuse a determinant below 3 * Tolerance<double> (3e-15): the cubic transform
+    // built below for non-cubic voxels (createLinearTransform(hmin)) would throw an untyped ArithmeticError
+    // (vdb fuzz target: a mutated anisotropic scale). Voxels that small are units mixed up (metres for a
+    // micro-CT) or a corrupt transform: say so, with the fix.
+    if (!cubic && !(hmin * hmin * hmin >= 3.0 * openvdb::math::Tolerance<double>::value()))
+        throw InputError("grid " + name + " has voxels of " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+                         " world units: OpenVDB cannot build a transform with voxels below " +
+                         fmt(std::cbrt(3.0 * openvdb::math::Tolerance<double>::value())) +
+                         "; scale the grid's transform up (e.g. millimetres instead of metres)");
     if (!cubic && options.anisotropy == Anisotropy::Refuse)
         throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
                          fmt(vs[2]) + "); allow them (index space or resampling) or resample the grid to cubic voxels");
