@@ -158,6 +158,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         // "ElementDataFile = LOCA%": a slice pattern to MetaIO, which leaked its stream and word list (9.3 KB)
         // when the slice was missing; refused before ITK reads.
         {"mha_data_file_pattern_metaio_leak.mha", "names its data as a pattern of slice files ('ElementDataFile = LOCA%')"},
+        // A header record whose name is longer than MetaIO's char[255] (strcpy in MET_InitReadField):
+        // glibc's fortify check aborted the process.
+        {"mha_field_name_261_bytes_metaio_strcpy_overflow.mha", "has a MetaImage header line whose name is "},
     };
     for (const auto& c : cases) {
         INFO(c.file);

@@ -114,6 +114,7 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
 struct MetaRecord
 {
     std::string name, value; ///< value: the rest of the line after the separator, as a C string
+    size_t nameBytes = 0;    ///< the name as MetaIO copies it (C string, blanks not yet trimmed)
     size_t valueStart = 0;   ///< offset of the value in the header
     size_t end = 0;          ///< offset after the record's line
 };
@@ -132,6 +133,7 @@ std::vector<MetaRecord> meta_records(const std::string& head)
         if (p >= n || p - nameStart >= 500) break;
         MetaRecord r;
         r.name = c_string(head.substr(nameStart, p - nameStart));
+        r.nameBytes = r.name.size();
         while (!r.name.empty() && (r.name.back() == ' ' || r.name.back() == '\t')) r.name.pop_back();
         while (p < n && !separator(head[p])) ++p;
         while (p < n && (separator(head[p]) || head[p] == ' ' || head[p] == '\t')) ++p;
@@ -282,6 +284,13 @@ void check_header_fields(const std::string& path, const std::string& format)
     if (format != "metaimage") return;
     const std::string head = read_head(path);
     for (const MetaRecord& r : meta_records(head)) {
+        // MET_Read keeps every record, known or not, in a MET_FieldRecordType whose name is a char[255]
+        // filled by strcpy: a longer name overflows it (mha fuzz target: glibc's fortify check aborted the
+        // process in MET_InitReadField; without it, memory past the record is overwritten).
+        if (r.nameBytes >= 255)
+            throw InputError("'" + printable(path) + "' has a MetaImage header line whose name is " +
+                             std::to_string(r.nameBytes) + " bytes long ('" + printable(r.name.substr(0, 24)) +
+                             "...'; MetaIO holds 254 at most); the header is corrupt, re-export it");
         if (r.name != "NDims") continue;
         // MetaIO reads the value as a double, then casts it to int.
         double n = 0;
