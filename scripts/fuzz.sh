@@ -54,6 +54,10 @@ fuzz_one() { # TARGET: runs it, writes BUILD/fuzz_TARGET.summary, exit 1 on a fi
   return $rc
 }
 EXTRA=("$@")
+# FUZZ_SEED: libFuzzer's -seed (default: a new one each run). A fixed seed from a fresh corpus makes runs alike
+# (not identical: measured, the seed of README's open mha finding ran 154k executions without it when
+# repeated); longer local runs without it explore further.
+[ -n "${FUZZ_SEED:-}" ] && EXTRA+=("-seed=$FUZZ_SEED")
 status=0
 pids=() names=()
 for t in "${TARGETS[@]}"; do
