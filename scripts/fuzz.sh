@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fuzz the readers with libFuzzer (README "Fuzzing"). Usage:
-#   scripts/fuzz.sh TARGET|all [SECONDS] [extra libFuzzer flags]
+#   scripts/fuzz.sh TARGET[,TARGET...]|all [SECONDS] [extra libFuzzer flags]
 # TARGET: vdb nifti inr nrrd mha ply obj off (one per reader, each through the project's read function).
 # SECONDS: per target (default 60). The targets are built by scripts/build_asan.sh in the sanitizer tree
 # (build-asan/, BUILD_DIR to change; the same tree scripts/sanitize.sh runs the suite in), so the readers
@@ -20,7 +20,7 @@ SECONDS_EACH=${2:-60}
 shift $(( $# >= 2 ? 2 : 1 ))
 BUILD=${BUILD_DIR:-build-asan}
 ALL=(vdb nifti inr nrrd mha ply obj off)
-if [ "$TARGET" = all ]; then TARGETS=("${ALL[@]}"); else TARGETS=("$TARGET"); fi
+if [ "$TARGET" = all ]; then TARGETS=("${ALL[@]}"); else IFS=, read -r -a TARGETS <<<"$TARGET"; fi
 for t in "${TARGETS[@]}"; do
   [[ " ${ALL[*]} " == *" $t "* ]] || { echo "fuzz.sh: unknown target '$t' (one of: ${ALL[*]} all)" >&2; exit 2; }
 done
