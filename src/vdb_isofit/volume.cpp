@@ -266,6 +266,21 @@ std::vector<std::string> list_grids(const std::string& path)
     return names;
 }
 
+namespace {
+/// prepare(), with OpenVDB's own exceptions (a transform it cannot invert, ...) turned into InputError: a
+/// grid from a file or a caller is input, and the library throws only its typed errors (vdb fuzz target:
+/// an untyped ArithmeticError from a scale map OpenVDB read but cannot make affine).
+Volume prepare_typed(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, const VolumeOptions& options)
+{
+    try {
+        return prepare(std::move(input), std::move(owned), options);
+    } catch (const openvdb::Exception& e) {
+        throw InputError(std::string("the grid cannot be used: OpenVDB refused it (") + printable(e.what()) +
+                         "); the file is corrupt or its transform is degenerate, re-export it");
+    }
+}
+} // namespace
+
 Volume read_volume(const std::string& path, const VolumeOptions& options)
 {
     const tbb::tick_count t0 = tbb::tick_count::now();
@@ -274,7 +289,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
         so.series = options.series;
         ScanVolume scan = read_scan(path, so);
         const double secondsRead = (tbb::tick_count::now() - t0).seconds();
-        Volume v = prepare(scan.grid, scan.grid, options);
+        Volume v = prepare_typed(scan.grid, scan.grid, options);
         for (const auto& note : scan.info.notes) v.warnings.push_back(note);
         v.path = path;
         v.secondsRead = secondsRead;
@@ -322,7 +337,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
     file.close();
     const double secondsRead = (tbb::tick_count::now() - t0).seconds();
 
-    Volume v = prepare(grid, grid, options);
+    Volume v = prepare_typed(grid, grid, options);
     v.path = path;
     v.secondsRead = secondsRead;
     return v;
@@ -330,7 +345,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
 
 Volume make_volume(openvdb::GridBase::ConstPtr input, const VolumeOptions& options)
 {
-    return prepare(input, nullptr, options);
+    return prepare_typed(input, nullptr, options);
 }
 
 namespace {
@@ -442,6 +457,13 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     const openvdb::Vec3d vs = xform.voxelSize();
     v.inputVoxelSize = vs;
     const double hmin = std::min({vs[0], vs[1], vs[2]}), hmax = std::max({vs[0], vs[1], vs[2]});
+    // A map OpenVDB reads but cannot turn into an affine map (getAffineMap() below): its determinant, the
+    // product of the voxel sizes for the scale maps files hold, is below 3e-15 (vdb fuzz target, an untyped
+    // ArithmeticError).
+    if (!(std::abs(vs[0] * vs[1] * vs[2]) >= 3.0 * openvdb::math::Tolerance<double>::value()))
+        throw InputError("grid " + name + " has voxels of " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+                         " world units, a transform OpenVDB cannot invert; the file is corrupt or its units are "
+                         "far too small: scale the grid's transform up (e.g. millimetres instead of metres)");
     // Axis-aligned: the map's linear part is diagonal (an oblique scan's AffineMap is not, even when its
     // voxels are cubic); such transforms are fitted in index space like anisotropic voxels.
     const openvdb::Mat3d lin = xform.baseMap()->getAffineMap()->getMat4().getMat3();
