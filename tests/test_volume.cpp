@@ -366,6 +366,21 @@ TEST_CASE("bad input through the library: typed exceptions with one-line message
     CHECK_THROWS_AS(make_volume(fr, VolumeOptions{"", 500.0}), InputError);
     CHECK_THROWS_AS(make_volume(openvdb::GridBase::ConstPtr()), InputError);
     CHECK_THROWS_AS(make_volume(density, VolumeOptions{"", std::nan("")}), OptionError);
+
+    // Transforms OpenVDB reads but cannot use (vdb fuzz target, minimized inputs): a scale of
+    // 1 x 2.4e-299 x 1, and a map it cannot make affine. Both are InputErrors naming the transform, not
+    // OpenVDB's untyped ArithmeticError.
+    const fs::path regressions = fs::path(VDB_ISOFIT_SOURCE_DIR) / "tests" / "fuzz" / "regressions";
+    for (const char* name : {"vdb_tiny_anisotropic_voxels_arithmeticerror.vdb",
+                             "vdb_singular_scale_map_getaffinemap_arithmeticerror.vdb"}) {
+        CAPTURE(name);
+        const std::string copy = temp_path(name);
+        fs::copy_file(regressions / name, copy, fs::copy_options::overwrite_existing);
+        CHECK_THROWS_AS(read_volume(copy), InputError);
+        const std::string msg = message_of([&] { read_volume(copy); });
+        check_one_line(msg);
+        CHECK_THAT(msg, Catch::Contains("transform"));
+    }
 }
 
 namespace {

@@ -457,13 +457,18 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     const openvdb::Vec3d vs = xform.voxelSize();
     v.inputVoxelSize = vs;
     const double hmin = std::min({vs[0], vs[1], vs[2]}), hmax = std::max({vs[0], vs[1], vs[2]});
-    // A map OpenVDB reads but cannot turn into an affine map (getAffineMap() below): its determinant, the
-    // product of the voxel sizes for the scale maps files hold, is below 3e-15 (vdb fuzz target, an untyped
-    // ArithmeticError).
-    if (!(std::abs(vs[0] * vs[1] * vs[2]) >= 3.0 * openvdb::math::Tolerance<double>::value()))
+    // OpenVDB's linear maps refuse a determinant below 3 * Tolerance<double> (3e-15): getAffineMap() below
+    // and the cubic working transform built for non-cubic voxels (createLinearTransform(hmin)) would throw an
+    // untyped ArithmeticError (vdb fuzz target: mutated scale maps). Voxels whose smallest size cubed is
+    // below that are units mixed up (metres for a micro-CT) or a corrupt transform: say so, with the fix.
+    // hmin^3 bounds the determinant of both maps from below; prepare_typed() still catches what a map
+    // refuses for another reason.
+    const double minVoxel = std::cbrt(3.0 * openvdb::math::Tolerance<double>::value());
+    if (!(hmin >= minVoxel))
         throw InputError("grid " + name + " has voxels of " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
-                         " world units, a transform OpenVDB cannot invert; the file is corrupt or its units are "
-                         "far too small: scale the grid's transform up (e.g. millimetres instead of metres)");
+                         " world units: OpenVDB cannot build a transform with voxels below " + fmt(minVoxel) +
+                         "; the file is corrupt or its units are far too small: scale the grid's transform up "
+                         "(e.g. millimetres instead of metres)");
     // Axis-aligned: the map's linear part is diagonal (an oblique scan's AffineMap is not, even when its
     // voxels are cubic); such transforms are fitted in index space like anisotropic voxels.
     const openvdb::Mat3d lin = xform.baseMap()->getAffineMap()->getMat4().getMat3();
@@ -472,15 +477,6 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         for (int c = 0; c < 3; ++c)
             if (r != c && std::abs(lin(r, c)) > 1e-9 * hmax) axisAligned = false;
     const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale() && axisAligned;
-    // OpenVDB's linear maps refuse a determinant below 3 * Tolerance<double> (3e-15): the cubic transform
-    // built below for non-cubic voxels (createLinearTransform(hmin)) would throw an untyped ArithmeticError
-    // (vdb fuzz target: a mutated anisotropic scale). Voxels that small are units mixed up (metres for a
-    // micro-CT) or a corrupt transform: say so, with the fix.
-    if (!cubic && !(hmin * hmin * hmin >= 3.0 * openvdb::math::Tolerance<double>::value()))
-        throw InputError("grid " + name + " has voxels of " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
-                         " world units: OpenVDB cannot build a transform with voxels below " +
-                         fmt(std::cbrt(3.0 * openvdb::math::Tolerance<double>::value())) +
-                         "; scale the grid's transform up (e.g. millimetres instead of metres)");
     if (!cubic && options.anisotropy == Anisotropy::Refuse)
         throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
                          fmt(vs[2]) + "); allow them (index space or resampling) or resample the grid to cubic voxels");
