@@ -189,3 +189,47 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         << std::string(2048, 'x');
     CHECK(error_of(ndims).find("not a dimension count from 1 to 10") != std::string::npos);
 }
+
+TEST_CASE("MetaImage string records longer than MetaIO's char[255] are refused before ITK reads; 254 read",
+          "[scan_bounds]")
+{
+    // MetaObject::M_Read strcpy's Comment, ObjectType, ObjectSubType and Name (trimmed) into char[255]
+    // members: at 255 characters Debian's ITK aborted ("buffer overflow detected"), which no caller can
+    // catch. A header ITK wrote itself, with one record inserted (or replaced) before ElementDataFile.
+    const std::string good = temp_path("written.mha");
+    write<itk::MetaImageIO>(good, false);
+    std::string bytes;
+    {
+        std::ifstream in(good, std::ios::binary);
+        bytes.assign(std::istreambuf_iterator<char>(in), {});
+    }
+    const size_t ndims = bytes.find("NDims");
+    REQUIRE(ndims != std::string::npos);
+    for (const std::string name : {"Comment", "ObjectType", "ObjectSubType", "Name"}) {
+        for (const size_t length : {254, 255, 400}) {
+            CAPTURE(name, length);
+            std::string edited = bytes;
+            const std::string value(length, 'A');
+            if (name == "ObjectType") {
+                const size_t at = edited.find("ObjectType = Image");
+                REQUIRE(at != std::string::npos);
+                edited.replace(at, 18, "ObjectType = " + value + " \t");
+            } else {
+                edited.insert(ndims, name + " = " + value + "  \r\n");
+            }
+            const std::string path = temp_path(name + "_" + std::to_string(length) + ".mha");
+            std::ofstream(path, std::ios::binary) << edited;
+            if (length < 255) {
+                // an ObjectType that is not "Image" is ITK's to refuse (typed); the others read
+                if (name == "ObjectType") CHECK(error_of(path).find("MetaIO holds 254 at most") == std::string::npos);
+                else CHECK(read_scan(path).grid);
+            } else {
+                const std::string msg = error_of(path);
+                CAPTURE(msg);
+                CHECK(msg.find("'" + name + " = AAAAAAAAAAAAAAAAAAAAAAAA...' whose value is " +
+                               std::to_string(length) + " characters long; ITK's MetaIO holds 254 at most") !=
+                      std::string::npos);
+            }
+        }
+    }
+}

@@ -291,6 +291,15 @@ void check_header_fields(const std::string& path, const std::string& format)
             throw InputError("'" + printable(path) + "' has a MetaImage header line whose name is " +
                              std::to_string(r.nameBytes) + " bytes long ('" + printable(r.name.substr(0, 24)) +
                              "...'; MetaIO holds 254 at most); the header is corrupt, re-export it");
+        // MetaObject::M_Read strcpy's these values (trimmed of blanks) into char[255] members: a longer one
+        // overflows the object (measured with Debian's ITK 5.2: "*** buffer overflow detected ***", an
+        // abort, at 255 characters and above; 254 reads). Other string records are not copied that way.
+        static const char* const copied[] = {"Comment", "ObjectType", "ObjectSubType", "Name"};
+        if (r.value.size() >= 255 && std::find(std::begin(copied), std::end(copied), r.name) != std::end(copied))
+            throw InputError("'" + printable(path) + "' has a MetaImage header line '" + r.name + " = " +
+                             printable(r.value.substr(0, 24)) + "...' whose value is " + std::to_string(r.value.size()) +
+                             " characters long; ITK's MetaIO holds 254 at most: shorten the line in the header "
+                             "(it is text), or re-export the file");
         if (r.name != "NDims") continue;
         // MetaIO reads the value as a double, then casts it to int.
         double n = 0;
