@@ -149,7 +149,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"nrrd_gzip_bad_crc_teem_leak.nrrd", "has corrupt gzip data (zlib: incorrect data check, after 240 bytes)"},
         {"mha_ndims_4e29_metaio_hang.mha", "'NDims = 444444444444444444444444444443', which is not a dimension count from 1 to 10"},
         // ElementDataFile "LOC'<NUL>...%&...": MetaIO's file "LOC'" (missing; MetaIO leaked its ifstream).
-        {"mha_data_file_nul_in_name_metaio_leak.mha", "/LOC'', which does not exist or cannot be opened"},
+        // (The fuzzer's file also repeats records, refused first since; "_deduplicated" keeps each once.)
+        {"mha_data_file_nul_in_name_metaio_leak.mha", "has the MetaImage header line 'ElementSpacing = ...' twice"},
+        {"mha_data_file_nul_in_name_metaio_leak_deduplicated.mha", "/LOC'', which does not exist or cannot be opened"},
         // "ElementDataFile\r<bytes> = Tr<bytes>": to MetaIO the (missing) file "Tr..."; the same leak.
         {"mha_data_file_name_after_cr_metaio_leak.mha", "/Tr\\x91"},
         // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3": no bytes announced, so only the open check
@@ -157,10 +159,17 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"mha_missing_data_file_zero_voxels_metaio_leak.mha", "names the data file '"},
         // "ElementDataFile = LOCA%": a slice pattern to MetaIO, which leaked its stream and word list (9.3 KB)
         // when the slice was missing; refused before ITK reads.
-        {"mha_data_file_pattern_metaio_leak.mha", "names its data as a pattern of slice files ('ElementDataFile = LOCA%')"},
+        {"mha_data_file_pattern_metaio_leak.mha", "has the MetaImage header line 'DimSize = ...' twice"},
+        {"mha_data_file_pattern_metaio_leak_deduplicated.mha",
+         "names its data as a pattern of slice files ('ElementDataFile = LOCA%')"},
         // A header record whose name is longer than MetaIO's char[255] (strcpy in MET_InitReadField):
         // glibc's fortify check aborted the process.
         {"mha_field_name_261_bytes_metaio_strcpy_overflow.mha", "has a MetaImage header line whose name is "},
+        // "NDims = 3", "DimSize = 54 4 3", then "NDims = 4" and ASCII data: ITK got a fourth size MetaIO never
+        // set, and MetaIO wrote its voxels past ITK's buffer ("free(): invalid pointer" in Release).
+        {"mha_ndims_twice_ascii_write_past_itk_buffer.mha", "has the MetaImage header line 'NDims = ...' twice"},
+        // A Name of 300 characters: MetaIO strcpy's it into a char[255] (glibc aborted the process).
+        {"mha_name_value_300_chars_metaio_strcpy_overflow.mha", "whose value is 300 characters long"},
     };
     for (const auto& c : cases) {
         INFO(c.file);
@@ -188,6 +197,31 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         << "ObjectType = Image\nNDims = 11\nDimSize = 2 2 2 2 2 2 2 2 2 2 2\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n"
         << std::string(2048, 'x');
     CHECK(error_of(ndims).find("not a dimension count from 1 to 10") != std::string::npos);
+}
+
+TEST_CASE("MetaImage records that come twice are refused before ITK reads", "[scan_bounds]")
+{
+    // A header ITK wrote, with one of its records repeated: NDims, DimSize, ElementType or the data file
+    // line. Each repeat is refused with the record named; the header as written reads.
+    const std::string good = temp_path("written.mha");
+    write<itk::MetaImageIO>(good, false);
+    std::string bytes;
+    {
+        std::ifstream in(good, std::ios::binary);
+        bytes.assign(std::istreambuf_iterator<char>(in), {});
+    }
+    CHECK(read_scan(good).grid);
+    const size_t data = bytes.find("ElementDataFile");
+    REQUIRE(data != std::string::npos);
+    for (const std::string line : {"NDims = 4", "DimSize = 20 16 13", "ElementType = MET_UCHAR", "BinaryData = False"}) {
+        CAPTURE(line);
+        std::string edited = bytes;
+        edited.insert(data, line + "\n");
+        const std::string path = temp_path("twice.mha");
+        std::ofstream(path, std::ios::binary | std::ios::trunc) << edited;
+        const std::string name = line.substr(0, line.find(' '));
+        CHECK(error_of(path).find("has the MetaImage header line '" + name + " = ...' twice") != std::string::npos);
+    }
 }
 
 TEST_CASE("MetaImage string records longer than MetaIO's char[255] are refused before ITK reads; 254 read",
