@@ -199,6 +199,36 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
     CHECK(error_of(ndims).find("not a dimension count from 1 to 10") != std::string::npos);
 }
 
+TEST_CASE("a MetaImage CompressedDataSize short of the stream is refused (MetaIO inflates only that much)",
+          "[scan_bounds]")
+{
+    // MetaIO inflates CompressedDataSize bytes and leaves the rest of ITK's buffer unset: a volume of
+    // uninitialized memory (mha fuzz target, seen with valgrind). ITK's own compressed file, its size
+    // record cut to a quarter: refused, naming what it announces; as written: read.
+    const std::string good = temp_path("written_z.mha");
+    write<itk::MetaImageIO>(good, true);
+    std::string bytes;
+    {
+        std::ifstream in(good, std::ios::binary);
+        bytes.assign(std::istreambuf_iterator<char>(in), {});
+    }
+    CHECK(read_scan(good).grid);
+    const std::string key = "CompressedDataSize = ";
+    const size_t at = bytes.find(key);
+    REQUIRE(at != std::string::npos);
+    const size_t eol = bytes.find('\n', at);
+    const uint64_t size = std::stoull(bytes.substr(at + key.size(), eol - at - key.size()));
+    REQUIRE(size > 100);
+    std::string edited = bytes;
+    edited.replace(at + key.size(), eol - at - key.size(), std::to_string(size / 4));
+    const std::string path = temp_path("short_z.mha");
+    std::ofstream(path, std::ios::binary) << edited;
+    const std::string msg = error_of(path);
+    CAPTURE(msg);
+    CHECK(msg.find("announces 3840 voxels (7680 bytes) but its zlib data holds only") != std::string::npos);
+    CHECK(msg.find("bytes after decompression") != std::string::npos);
+}
+
 TEST_CASE("MetaImage records that come twice are refused before ITK reads", "[scan_bounds]")
 {
     // A header ITK wrote, with one of its records repeated: NDims, DimSize, ElementType or the data file

@@ -15,6 +15,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <vector>
 
@@ -226,7 +227,10 @@ struct Inflated
 /// 5.2's NRRD reader (teem's _nrrdEncodingGzip_read) returns on that error without closing its gzip
 /// stream, 56 KB leaked per refused file (found by the nrrd fuzz target); refusing it here is also the
 /// clearer message. Past the limit the reader stops reading, so what follows is not judged.
-Inflated inflated_size(const fs::path& p, uint64_t offset, uint64_t limit)
+/// `inputLimit`: at most that many bytes from `offset` are inflated (a MetaImage's CompressedDataSize,
+/// which is all MetaIO inflates).
+Inflated inflated_size(const fs::path& p, uint64_t offset, uint64_t limit,
+                       uint64_t inputLimit = std::numeric_limits<uint64_t>::max())
 {
     Inflated r;
     if (regular_size(p) <= offset) return r;
@@ -236,10 +240,13 @@ Inflated inflated_size(const fs::path& p, uint64_t offset, uint64_t limit)
     if (inflateInit2(&z, 15 + 32) != Z_OK) return r; // 15 + 32: zlib or gzip, told by the header
     std::vector<unsigned char> input(1 << 16), output(1 << 16);
     bool done = false, ended = false, freshMember = true;
-    while (!done && r.bytes <= limit) {
-        in.read(reinterpret_cast<char*>(input.data()), std::streamsize(input.size()));
+    uint64_t consumed = 0;
+    while (!done && r.bytes <= limit && consumed < inputLimit) {
+        in.read(reinterpret_cast<char*>(input.data()),
+                std::streamsize(std::min<uint64_t>(input.size(), inputLimit - consumed)));
         const auto got = in.gcount();
         if (got <= 0) break;
+        consumed += uint64_t(got);
         z.next_in = input.data();
         z.avail_in = uInt(got);
         while (z.avail_in > 0 && r.bytes <= limit) {
@@ -365,7 +372,12 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
         available = 0;
         for (const auto& [f, offset] : sources) {
             if ((long double)available >= need) break;
-            const Inflated got = inflated_size(f, offset, limit - std::min(limit, uint64_t(available)));
+            // MetaIO inflates CompressedDataSize bytes only, and leaves what they do not fill of ITK's
+            // buffer unset (mha fuzz target: "CompressedDataSize = 16" before a 200-byte stream gave a
+            // volume of uninitialized memory, valgrind). So only those bytes count.
+            const Inflated got = inflated_size(f, offset, limit - std::min(limit, uint64_t(available)),
+                                               d.compressedSize > 0 ? d.compressedSize
+                                                                    : std::numeric_limits<uint64_t>::max());
             if (!got.corrupt.empty())
                 throw InputError(what + " has corrupt " + d.encodingName + " data (zlib: " + printable(got.corrupt) +
                                  ", after " + std::to_string(got.bytes) +
