@@ -381,6 +381,26 @@ TEST_CASE("bad input through the library: typed exceptions with one-line message
         check_one_line(msg);
         CHECK_THAT(msg, Catch::Contains("transform"));
     }
+
+    // The far end: voxels or an origin whose world coordinates leave 32-bit float range (mha fuzz input:
+    // spacing 1e300) are refused by name; a voxel of 1e30 still reads.
+    for (const double h : {1e30, 1e35}) {
+        CAPTURE(h);
+        auto g = density->deepCopy();
+        g->setTransform(openvdb::math::Transform::createLinearTransform(h));
+        if (h < 1e33) {
+            CHECK(make_volume(g, VolumeOptions{"", 500.0}).voxelSize == Approx(h));
+        } else {
+            const std::string msg = message_of([&] { make_volume(g, VolumeOptions{"", 500.0}); });
+            check_one_line(msg);
+            CHECK_THAT(msg, Catch::Contains("beyond what 32-bit float coordinates and distances hold"));
+        }
+    }
+    auto far = density->deepCopy();
+    auto moved = openvdb::math::Transform::createLinearTransform(1.0);
+    moved->postTranslate(openvdb::Vec3d(0.0, 2e36, 0.0));
+    far->setTransform(moved);
+    CHECK_THROWS_AS(make_volume(far, VolumeOptions{"", 500.0}), InputError);
 }
 
 namespace {

@@ -183,13 +183,23 @@ std::string fixed(double v, int digits = 3)
     return os.str();
 }
 
+/// A world-unit quantity (voxel size, iso-value) at 6 significant digits: micro-CT voxels of 2e-5 and
+/// CT values of 3e4 both stay readable, where fixed digits print 0.0000 or long tails.
+std::string general(double v)
+{
+    std::ostringstream os;
+    os.precision(6);
+    os << v;
+    return os.str();
+}
+
 /// The frame the mesh's coordinates are in, for its header (README "World frame").
 std::string world_frame_comment(const vdb_isofit::Volume& vol)
 {
     if (vol.worldFrame == "RAS")
-        return "world frame: RAS (+x patient right, +y anterior, +z superior), mm; iso " + fixed(vol.iso, 6);
-    if (!vol.worldFrame.empty()) return "world frame: " + vol.worldFrame + "; iso " + fixed(vol.iso, 6);
-    return "world frame: the input grid's world (its transform), iso " + fixed(vol.iso, 6);
+        return "world frame: RAS (+x patient right, +y anterior, +z superior), mm; iso " + general(vol.iso);
+    if (!vol.worldFrame.empty()) return "world frame: " + vol.worldFrame + "; iso " + general(vol.iso);
+    return "world frame: the input grid's world (its transform), iso " + general(vol.iso);
 }
 
 int run(const CliOptions& o)
@@ -215,8 +225,8 @@ int run(const CliOptions& o)
     for (const auto& w : vol.warnings) progress("warning: " + w);
     const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();
     progress("read " + o.input + ": grid '" + vol.gridName + "' [" + vol.inputValueType + "], " +
-             (vol.kind == VolumeKind::LevelSet ? "level set" : "fog") + ", iso " + fixed(vol.iso, 4) +
-             ", voxel " + fixed(vol.voxelSize, 4) + ", " + std::to_string(bb.dim().x()) + "x" +
+             (vol.kind == VolumeKind::LevelSet ? "level set" : "fog") + ", iso " + general(vol.iso) +
+             ", voxel " + general(vol.voxelSize) + ", " + std::to_string(bb.dim().x()) + "x" +
              std::to_string(bb.dim().y()) + "x" + std::to_string(bb.dim().z()) + ", " +
              std::to_string(vol.activeVoxels) + " active voxels; read " + fixed(vol.secondsRead) + " s, prepare " +
              fixed(vol.secondsPrepare) + " s");
@@ -229,7 +239,7 @@ int run(const CliOptions& o)
              fixed(pyr.stats.seconds) + " s (topology guard " + fixed(pyr.stats.secondsGuard) + " s)");
     for (int l = 0; l < pyr.stats.levels; ++l)
         progress("  level " + std::to_string(l) + " of " + std::to_string(pyr.stats.levels - 1) + ": voxel " +
-                 fixed(pyr.stats.voxelSize[l], 4) + ", " + std::to_string(pyr.stats.activeVoxels[l]) +
+                 general(pyr.stats.voxelSize[l]) + ", " + std::to_string(pyr.stats.activeVoxels[l]) +
                  " active voxels");
 
     // 3. Distance fields.

@@ -469,6 +469,29 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
                          " world units: OpenVDB cannot build a transform with voxels below " + fmt(minVoxel) +
                          "; the file is corrupt or its units are far too small: scale the grid's transform up "
                          "(e.g. millimetres instead of metres)");
+    // The far end: mesh coordinates are 32-bit floats, and so are distances (world units) in phi and
+    // d^l. Measured: a level-set bunny fits alike from voxel 0.005 to 5e34 (coordinates near 1.5e36);
+    // at a voxel of 1e300 (mha fuzz input) the distances overflow and the base mesh vanished with a
+    // misleading hint. The active box, widened by 16 voxels for the pyramid and the band, must stay
+    // within 1e36 (float's range ends at 3.4e38).
+    {
+        const double maxWorld = 1e36;
+        openvdb::CoordBBox box = phi->evalActiveVoxelBoundingBox();
+        box.expand(16);
+        double reach = 0.0;
+        for (int c = 0; c < 8; ++c) {
+            const openvdb::Vec3d ijk((c & 1) ? box.max().x() : box.min().x(), (c & 2) ? box.max().y() : box.min().y(),
+                                     (c & 4) ? box.max().z() : box.min().z());
+            const openvdb::Vec3d w = xform.indexToWorld(ijk);
+            for (int a = 0; a < 3; ++a) reach = std::isnan(w[a]) ? HUGE_VAL : std::max(reach, std::abs(w[a]));
+        }
+        if (!(hmax * 16.0 <= maxWorld && reach <= maxWorld))
+            throw InputError("grid " + name + " has voxels of " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
+                             fmt(vs[2]) + " world units and reaches world coordinates of " + fmt(reach) +
+                             ", beyond what 32-bit float coordinates and distances hold (" + fmt(maxWorld) +
+                             "); the file is corrupt or its units are far too large: scale the grid's transform "
+                             "down or move its origin");
+    }
     // Axis-aligned: the map's linear part is diagonal (an oblique scan's AffineMap is not, even when its
     // voxels are cubic); such transforms are fitted in index space like anisotropic voxels.
     const openvdb::Mat3d lin = xform.baseMap()->getAffineMap()->getMat4().getMat3();
