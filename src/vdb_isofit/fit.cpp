@@ -444,6 +444,14 @@ double auto_miss_voxels(const FitStats& st)
     return std::max(st.error.maxVoxels, st.error.vertexMaxVoxels);
 }
 
+/// Auto's order: `a` is closer to S^0 than `b` by the smaller miss; where both saturate at the distance
+/// band (3 voxels: scans whose noise no path can follow), by the smaller share of the area beyond the bound.
+bool closer(const FitStats& a, const FitStats& b)
+{
+    const double ma = auto_miss_voxels(a), mb = auto_miss_voxels(b);
+    return ma < mb - 1e-9 || (!(ma > mb + 1e-9) && a.error.areaShareAboveBound < b.error.areaShareAboveBound);
+}
+
 /// The stats every path shares: input, pyramid.
 FitResult start_result(const Volume& volume, const Pyramid& pyr)
 {
@@ -735,21 +743,51 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     FitResult topo = extract_topology(volume, pyr, fields, o, tStart);
     const double topoMiss = auto_miss_voxels(topo.stats);
     why << "; the topology path's " << topoMiss << " voxels, " << topo.stats.projectionFailures << " off S^0";
-    // Closer to S^0: the smaller maximum; where both saturate at the distance band (3 voxels: scans whose
-    // noise both paths cannot follow), the smaller share of the area beyond the bound.
+    // Closer to S^0 (closer()): the smaller maximum, then the smaller share of the area beyond the bound.
     const double paperShare = paper.stats.error.areaShareAboveBound, topoShare = topo.stats.error.areaShareAboveBound;
     why << " (" << std::setprecision(3) << 100.0 * topoShare << "% of the area beyond the bound, the paper path's "
         << 100.0 * paperShare << "%)";
-    const bool topoCloser = topoMiss < paperMiss - 1e-9 || (!(topoMiss > paperMiss + 1e-9) && topoShare < paperShare);
-    FitResult& pick = topoCloser ? topo : paper;
-    why << (&pick == &topo ? ": topology path taken" : ": not closer, paper path kept");
+    const bool topoCloser = closer(topo.stats, paper.stats);
+    FitResult pick = topoCloser ? std::move(topo) : std::move(paper);
+    why << (topoCloser ? ": topology path taken" : ": not closer, paper path kept");
+    // Both miss: the paper path again on fewer levels (the coarsest dropped, then level 0 alone), whose
+    // coarse levels fill less. Only for an automatic level count (levels the caller chose are kept).
+    // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
+    // levels each, a concavity filled at level 1; two also kept a folded edge) ...
+    if (pyr.stats.automatic && pyr.levels.size() >= 2 && auto_miss_voxels(pick.stats) > bound) {
+        const int L = int(pyr.levels.size()) - 1;
+        std::vector<int> keeps{L};
+        if (L > 1) keeps.push_back(1);
+        for (const int keep : keeps) {
+            Pyramid fewer;
+            fewer.levels.assign(pyr.levels.begin(), pyr.levels.begin() + keep);
+            fewer.stats = pyr.stats;
+            fewer.stats.levels = keep;
+            fewer.stats.activeVoxels.resize(size_t(keep));
+            fewer.stats.voxelSize.resize(size_t(keep));
+            if (fewer.stats.topology.size() > size_t(keep)) fewer.stats.topology.resize(size_t(keep));
+            fewer.stats.reason = pyr.stats.reason + "; " + std::to_string(keep) + " kept: the fit on " +
+                                 std::to_string(L + 1) + " missed S^0";
+            const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + keep);
+            say(o.fit, "path: paper on " + std::to_string(keep) + " level(s) tried (both paths missed S^0)");
+            FitResult r = extract_paper(volume, fewer, fewerFields, o, tStart);
+            const double miss = auto_miss_voxels(r.stats);
+            why << "; the paper path on " << keep << " level(s): " << std::setprecision(2) << miss << " voxels, "
+                << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
+            if (r.stats.foldedEdgesAfterRepair <= pick.stats.foldedEdgesAfterRepair && closer(r.stats, pick.stats)) {
+                why << ": taken";
+                pick = std::move(r);
+            }
+            if (auto_miss_voxels(pick.stats) <= bound && pick.stats.projectionFailures == 0) break;
+        }
+    }
     pick.stats.pathReason = why.str();
     pick.stats.paperMaxErrorVoxels = paperMiss;
     pick.stats.topologyMaxErrorVoxels = topoMiss;
     // the whole run's time: both paths ran
     pick.stats.secondsTotal = seconds_since(tStart) + pick.stats.secondsRead + pick.stats.secondsPrepare;
     say(o.fit, "path: " + pick.stats.path + " (" + pick.stats.pathReason + ")");
-    return std::move(pick);
+    return pick;
 }
 
 } // namespace vdb_isofit
