@@ -127,6 +127,16 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
          "names its data as a pattern of slice files ('ElementDataFile = s%s%n%03d.raw 1 3 1')"},
         {"list.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = LIST\n",
          "names its data as a list of slice files (ElementDataFile = LIST), which vdb_isofit does not read; save"},
+        // No data file named, or a folder as the data file: MetaIO opened the header's folder and, compressed,
+        // asked for a buffer of 2^64 - 1 bytes (mha fuzz target); a size of 0 on an axis holds no volume.
+        {"no_file.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = \n",
+         "has an empty ElementDataFile line (no data file)"},
+        {"folder.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = .\n",
+         "/.', which is a folder"},
+        {"folder.nhdr", "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 3\nendian: little\nencoding: raw\ndata file: .\n",
+         "/.', which is a folder"},
+        {"zero_size.mha", "ObjectType = Image\nNDims = 3\nDimSize = 0 4 3\nElementType = MET_ULONG\nCompressedData = True\nElementDataFile = LOCAL\nxx",
+         "announces a volume of 0 x 4 x 3 voxels, which holds none"},
     };
     for (const auto& c : cases) {
         INFO(c.name);
@@ -154,9 +164,10 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"mha_data_file_nul_in_name_metaio_leak_deduplicated.mha", "/LOC'', which does not exist or cannot be opened"},
         // "ElementDataFile\r<bytes> = Tr<bytes>": to MetaIO the (missing) file "Tr..."; the same leak.
         {"mha_data_file_name_after_cr_metaio_leak.mha", "/Tr\\x91"},
-        // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3": no bytes announced, so only the open check
-        // stops it (MetaIO leaked its ifstream on the failed open).
-        {"mha_missing_data_file_zero_voxels_metaio_leak.mha", "names the data file '"},
+        // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3": no bytes announced, so the size bound passed
+        // and MetaIO leaked its ifstream on the failed open; a size of 0 is refused first since (the open
+        // check is the deduplicated NUL case's above).
+        {"mha_missing_data_file_zero_voxels_metaio_leak.mha", "announces a volume of 0 x 4 x 3 voxels, which holds none"},
         // "ElementDataFile = LOCA%": a slice pattern to MetaIO, which leaked its stream and word list (9.3 KB)
         // when the slice was missing; refused before ITK reads.
         {"mha_data_file_pattern_metaio_leak.mha", "has the MetaImage header line 'DimSize = ...' twice"},

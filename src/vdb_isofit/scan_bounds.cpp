@@ -189,6 +189,10 @@ DataLayout meta_layout(const std::string& path, const std::string& head)
                                                                        printable(r.value) + "')") +
                                  ", which vdb_isofit does not read; save the volume as one .mha, .nrrd or .nii "
                                  "file (e.g. with ITK or 3D Slicer)");
+            } else if (r.value.empty()) {
+                // MetaIO would open the header's folder as the data file (mha fuzz target).
+                throw InputError("'" + printable(path) + "' has an empty ElementDataFile line (no data file); "
+                                 "the header is corrupt: name the data file, or LOCAL for data after the header");
             } else {
                 d.files.push_back(data_file(path, r.value));
             }
@@ -337,11 +341,16 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     // A named data file must open: MetaIO leaks its ifstream when the open fails (mha fuzz target:
     // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3", which announces no bytes and so passed the size
     // bound below), and the message is clearer here than ITK's.
-    for (const auto& f : d.files)
+    for (const auto& f : d.files) {
+        std::error_code ec;
+        if (fs::is_directory(f, ec))
+            throw InputError(what + " names the data file '" + printable(f.string()) +
+                             "', which is a folder; correct the header's data file line");
         if (!std::ifstream(f, std::ios::binary).is_open())
             throw InputError(what + " names the data file '" + printable(f.string()) +
                              "', which does not exist or cannot be opened; put the data file next to the "
                              "header, or correct the header's data file line");
+    }
     const long double announced = (long double)scan.voxels * (long double)scan.bytesPerVoxel;
     // The bytes that can hold data: the attached tail, the named files, or every file of the folder.
     std::vector<std::pair<fs::path, uint64_t>> sources; // file, offset of its data

@@ -2,6 +2,7 @@
 /// The formats ITK reads (NRRD, MetaImage, MINC, DICOM files and DICOM series through GDCM), turned into the project's RawScan in RAS (see scan_io.h for the frame, scan_grid.h for the grid).
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/printable.h"
 #include "vdb_isofit/scan_bounds.h"
 #include "vdb_isofit/scan_grid.h"
 #include "vdb_isofit/scan_io.h"
@@ -347,6 +348,16 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
             announced.voxels = n != 0 && announced.voxels > UINT64_MAX / n ? UINT64_MAX : announced.voxels * n;
         }
         announced.bytesPerVoxel = uint64_t(io->GetComponentSize()) * io->GetNumberOfComponents();
+        // A size of 0 on any axis: no volume at all. MetaIO then still reads (compressed: a buffer of
+        // CompressedDataSize or of what it computed from the data file, -1 for a folder; mha fuzz target,
+        // a new[] of 2^64 - 1 bytes).
+        if (announced.voxels == 0) {
+            std::string dims;
+            for (unsigned d = 0; d < io->GetNumberOfDimensions(); ++d)
+                dims += (d ? " x " : "") + std::to_string(io->GetDimensions(d));
+            throw InputError("'" + printable(path) + "' announces a volume of " + dims +
+                             " voxels, which holds none; the header is corrupt, re-export the file");
+        }
         check_announced_size(path, announced);
         info.dataType = type_name(io->GetComponentType());
         info.bigEndian = io->GetByteOrder() == itk::IOByteOrderEnum::BigEndian;
