@@ -154,11 +154,11 @@ public:
         return list;
     }
 
-    /// Every vertex off S^0 is placed again with the walk as its second route (place(..., true)), and kept
-    /// there even when that turns a triangle over. Returns how many vertices are still off S^0.
-    size_t land()
+    /// Every vertex of `off` (offSurface()) is placed again with the walk as its second route
+    /// (place(..., true)), and kept there even when that turns a triangle over. Returns how many vertices
+    /// are still off S^0.
+    size_t land(const std::vector<int>& off)
     {
-        const std::vector<int> off = offSurface();
         if (off.empty()) return 0;
         // No undo_flips() here: a vertex stuck off S^0 sits in a pleat, where undo_flips() kept sending it
         // back to a split's edge midpoint (bunny_ls: 47 vertices up to 1.43 voxels inside S^0, by the ears);
@@ -179,18 +179,17 @@ public:
     /// landing each vertex unless that adds a folded edge around it gave the same 994 valid and the same
     /// failing seeds (soak seed 505: 25 of 26 vertices stay off, every landing folds its star), so it is not
     /// here.
-    void finish()
+    /// Returns how many output vertices are off S^0 (offSurface() of the points kept), each off-surface
+    /// set computed once: before the landing, after it, and after the landing's repair when it is kept.
+    size_t finish()
     {
-        if (o.unfold.maxPasses == 0) {
-            land();
-            st.lastRefused = offSurface().size();
-            return;
-        }
+        if (o.unfold.maxPasses == 0) return land(offSurface());
         const std::vector<Vec3> start = h.points();
         const UnfoldStats plain = unfold(h.mesh(), h.points(), f0, o.unfold);
         st.foldedBefore = plain.foldedBefore;
         st.foldedAfter = plain.foldedAfter;
-        if (offSurface().empty()) return;
+        const std::vector<int> offRepaired = offSurface();
+        if (offRepaired.empty()) return 0;
         // Folds are compared at validate()'s angle (the output's invariant check): at the repair's own 120
         // degrees the landing's few extra near-folds would veto it where it takes the error below 1 voxel
         // (armadillo_ls: max 2.17 -> 0.83 voxels against the primal reference, 8 -> 11 folded edges).
@@ -199,15 +198,17 @@ public:
         const size_t plainFolds = count_folded_edges(h.mesh(), adj, h.points(), foldAngle);
         const std::vector<Vec3> repaired = h.points();
         h.points() = start;
-        land();
+        // The landing starts from the unrepaired points: the vertices off S^0 there (the repair moves some).
+        land(offSurface());
         const UnfoldStats landed = unfold(h.mesh(), h.points(), f0, o.unfold);
         if (count_folded_edges(h.mesh(), adj, h.points(), foldAngle) <= plainFolds) {
             st.foldedBefore = landed.foldedBefore;
             st.foldedAfter = landed.foldedAfter;
             st.landingKept = true;
-        } else {
-            h.points() = repaired;
+            return offSurface().size();
         }
+        h.points() = repaired;
+        return offRepaired.size();
     }
 
     void relaxRounds()
@@ -273,8 +274,7 @@ public:
             }
         }
         if (o.relaxRounds == 0) placeAll();
-        finish();
-        st.lastRefused = offSurface().size();
+        st.lastRefused = finish();
         st.marked = mark_for_refinement(h.mesh(), f0, ro).size();
     }
 
