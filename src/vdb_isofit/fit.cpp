@@ -754,7 +754,12 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // coarse levels fill less. Only for an automatic level count (levels the caller chose are kept).
     // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
     // levels each, a concavity filled at level 1; two also kept a folded edge) ...
-    if (pyr.stats.automatic && pyr.levels.size() >= 2 && auto_miss_voxels(pick.stats) > bound) {
+    // A folded edge left by the repair counts as a miss too (the output is invalid): seeds 1266 and 1321 of
+    // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path.
+    auto reached = [&](const FitStats& s) {
+        return auto_miss_voxels(s) <= bound && s.projectionFailures == 0 && s.foldedEdgesAfterRepair == 0;
+    };
+    if (pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(pick.stats)) {
         const int L = int(pyr.levels.size()) - 1;
         std::vector<int> keeps{L};
         if (L > 1) keeps.push_back(1);
@@ -774,11 +779,15 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             const double miss = auto_miss_voxels(r.stats);
             why << "; the paper path on " << keep << " level(s): " << std::setprecision(2) << miss << " voxels, "
                 << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
-            if (r.stats.foldedEdgesAfterRepair <= pick.stats.foldedEdgesAfterRepair && closer(r.stats, pick.stats)) {
+            // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
+            // and is closer.
+            const size_t folds = r.stats.foldedEdgesAfterRepair, pickFolds = pick.stats.foldedEdgesAfterRepair;
+            if ((folds < pickFolds && miss <= std::max(bound, auto_miss_voxels(pick.stats))) ||
+                (folds <= pickFolds && closer(r.stats, pick.stats))) {
                 why << ": taken";
                 pick = std::move(r);
             }
-            if (auto_miss_voxels(pick.stats) <= bound && pick.stats.projectionFailures == 0) break;
+            if (reached(pick.stats)) break;
         }
     }
     pick.stats.pathReason = why.str();
