@@ -179,6 +179,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         // "NDims = 3", "DimSize = 54 4 3", then "NDims = 4" and ASCII data: ITK got a fourth size MetaIO never
         // set, and MetaIO wrote its voxels past ITK's buffer ("free(): invalid pointer" in Release).
         {"mha_ndims_twice_ascii_write_past_itk_buffer.mha", "has the MetaImage header line 'NDims = ...' twice"},
+        // "ElementDataFile = <CR>LOCAL": to MetaIO (which strips white space at a value's end only) the
+        // missing file "<CR>LOCAL"; it leaked its ifstream on the failed open.
+        {"mha_data_file_leading_cr_metaio_leak.mha", "/\\x0dLOCAL', which does not exist or cannot be opened"},
         // A Name of 300 characters: MetaIO strcpy's it into a char[255] (glibc aborted the process).
         {"mha_name_value_300_chars_metaio_strcpy_overflow.mha", "whose value is 300 characters long"},
     };

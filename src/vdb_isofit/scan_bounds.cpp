@@ -106,7 +106,8 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
 /// metaUtils.cxx, which reads every record, known or not, this way): leading white space skipped; the
 /// name runs up to '=', ':', CR or LF (500 characters at most, else the header ends); blanks after it
 /// are dropped; the value starts after the next '=' or ':' (on a later line if the name's line has
-/// none) and its blanks, and runs to the end of that line (at most 499 characters); a NUL ends both (C
+/// none) and its blanks (space, tab), and runs to the end of that line (at most 499 characters), trailing
+/// white space dropped (MET_StringStripEnd); a NUL ends both (C
 /// strings). Numbers are read with operator>>, which also skips line breaks. Measured before this
 /// emulation, with a simpler line split here: "ElementDataFile\r<bytes> = Tr..." was the data file "Tr..."
 /// to MetaIO but no ElementDataFile line here, and "ElementDataFile = LOC'<NUL>..%&" the file "LOC'" to
@@ -142,7 +143,11 @@ std::vector<MetaRecord> meta_records(const std::string& head)
         r.valueStart = p;
         size_t eol = head.find('\n', p);
         if (eol == std::string::npos) eol = n;
-        r.value = trim(c_string(head.substr(p, std::min<size_t>(eol - p, 499))));
+        // MET_StringStripEnd: trailing white space only. Leading blanks (space, tab) were skipped above;
+        // a leading CR stays (mha fuzz target: "ElementDataFile = <CR>LOCAL" is the missing file
+        // "<CR>LOCAL" to MetaIO, which leaked its ifstream on the failed open, and was LOCAL here).
+        r.value = c_string(head.substr(p, std::min<size_t>(eol - p, 499)));
+        while (!r.value.empty() && std::isspace(static_cast<unsigned char>(r.value.back()))) r.value.pop_back();
         r.end = std::min(eol + 1, n);
         const bool tooLong = eol - p > 499; // getline fails: MetaIO reads nothing more
         out.push_back(r);
