@@ -755,11 +755,16 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
     // levels each, a concavity filled at level 1; two also kept a folded edge) ...
     // A folded edge left by the repair counts as a miss too (the output is invalid): seeds 1266 and 1321 of
-    // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path.
+    // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path. Not retried:
+    // failed projections alone within the bound (femur_fog: 1 vertex, 0.45 voxels; the retry on level 0
+    // alone cost 2.5x the time for 2.7x the triangles), and a miss at the distance band (the error is
+    // clipped there: scans whose noise no path follows; macaque: 2.3x the time, still 3 voxels).
     auto reached = [&](const FitStats& s) {
-        return auto_miss_voxels(s) <= bound && s.projectionFailures == 0 && s.foldedEdgesAfterRepair == 0;
+        return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
     };
-    if (pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(pick.stats)) {
+    const bool saturated = auto_miss_voxels(pick.stats) >= o.distance.bandVoxels - 1e-6;
+    if (pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(pick.stats) &&
+        (!saturated || pick.stats.foldedEdgesAfterRepair > 0)) {
         const int L = int(pyr.levels.size()) - 1;
         std::vector<int> keeps{L};
         if (L > 1) keeps.push_back(1);
