@@ -758,7 +758,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path. Not retried:
     // failed projections alone within the bound (femur_fog: 1 vertex, 0.45 voxels; the retry on level 0
     // alone cost 2.5x the time for 2.7x the triangles), and a miss at the distance band (the error is
-    // clipped there: scans whose noise no path follows; macaque: 2.3x the time, still 3 voxels).
+    // clipped there: scans whose noise no path follows) unless the pick folds (macaque, 3 voxels on every
+    // path: retried for its 63 folded edges, 4 after on 3 levels, for 2.1x the time).
     auto reached = [&](const FitStats& s) {
         return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
     };
