@@ -193,13 +193,23 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
             CHECK(r.stats.paperMaxErrorVoxels >= paper.stats.error.maxVoxels);
             CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
             CHECK(miss <= r.stats.paperMaxErrorVoxels + 1e-9);
-            CHECK(miss == Approx(r.stats.path == "topology" ? r.stats.topologyMaxErrorVoxels : r.stats.paperMaxErrorVoxels));
+            if (r.stats.levels < paper.stats.levels) {
+                // both missed, and the paper path on fewer levels came closer (fit.cpp; measured at 0.005:
+                // 1 level, 0.70 voxels, where the paper path ended at 1.00 with a failed projection and the
+                // topology path at 1.30)
+                CHECK(r.stats.path == "paper");
+                CHECK(r.stats.pathReason.find(": taken") != std::string::npos);
+                CHECK(miss <= std::min(r.stats.paperMaxErrorVoxels, r.stats.topologyMaxErrorVoxels) + 1e-9);
+            } else {
+                CHECK(miss == Approx(r.stats.path == "topology" ? r.stats.topologyMaxErrorVoxels
+                                                                : r.stats.paperMaxErrorVoxels));
+            }
         } else {
             CHECK(r.stats.path == "paper");
             CHECK(r.stats.pathReason.find("reaches S^0") != std::string::npos);
             CHECK(miss <= 1.0);
         }
-        if (r.stats.path == "paper") CHECK(r.mesh.points == paper.mesh.points);
+        if (r.stats.path == "paper" && r.stats.levels == paper.stats.levels) CHECK(r.mesh.points == paper.mesh.points);
         const ValidationReport rep = validate(r.mesh, ValidateOptions{0.0, 180.0, false});
         INFO(rep.message);
         CHECK(rep.ok());
