@@ -750,8 +750,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     const bool topoCloser = closer(topo.stats, paper.stats);
     FitResult pick = topoCloser ? std::move(topo) : std::move(paper);
     why << (topoCloser ? ": topology path taken" : ": not closer, paper path kept");
-    // Both miss: the paper path again on fewer levels (the coarsest dropped, then level 0 alone), whose
-    // coarse levels fill less. Only for an automatic level count (levels the caller chose are kept).
+    // Both miss: the paper path again on one level fewer (the coarsest dropped), whose coarse levels fill
+    // less. Only for an automatic level count (levels the caller chose are kept).
     // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
     // levels each, a concavity filled at level 1; two also kept a folded edge) ...
     // A folded edge left by the repair counts as a miss too (the output is invalid): seeds 1266 and 1321 of
@@ -767,33 +767,32 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(pick.stats) &&
         (!saturated || pick.stats.foldedEdgesAfterRepair > 0)) {
         const int L = int(pyr.levels.size()) - 1;
-        std::vector<int> keeps{L};
-        if (L > 1) keeps.push_back(1);
-        for (const int keep : keeps) {
-            Pyramid fewer;
-            fewer.levels.assign(pyr.levels.begin(), pyr.levels.begin() + keep);
-            fewer.stats = pyr.stats;
-            fewer.stats.levels = keep;
-            fewer.stats.activeVoxels.resize(size_t(keep));
-            fewer.stats.voxelSize.resize(size_t(keep));
-            if (fewer.stats.topology.size() > size_t(keep)) fewer.stats.topology.resize(size_t(keep));
-            fewer.stats.reason = pyr.stats.reason + "; " + std::to_string(keep) + " kept: the fit on " +
-                                 std::to_string(L + 1) + " missed S^0";
-            const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + keep);
-            say(o.fit, "path: paper on " + std::to_string(keep) + " level(s) tried (both paths missed S^0)");
-            FitResult r = extract_paper(volume, fewer, fewerFields, o, tStart);
-            const double miss = auto_miss_voxels(r.stats);
-            why << "; the paper path on " << keep << " level(s): " << std::setprecision(2) << miss << " voxels, "
-                << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
-            // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
-            // and is closer.
-            const size_t folds = r.stats.foldedEdgesAfterRepair, pickFolds = pick.stats.foldedEdgesAfterRepair;
-            if ((folds < pickFolds && miss <= std::max(bound, auto_miss_voxels(pick.stats))) ||
-                (folds <= pickFolds && closer(r.stats, pick.stats))) {
-                why << ": taken";
-                pick = std::move(r);
-            }
-            if (reached(pick.stats)) break;
+        // One level fewer only: each level dropped quadruples the base mesh, and level 0 alone from a deep
+        // pyramid is a decimated marching-cubes mesh (measured with a second try on level 0 alone: bunny_ls,
+        // armadillo and hand at 76-78% of MC's triangles instead of 20-25%, liver 2.6x the time).
+        const int keep = L;
+        Pyramid fewer;
+        fewer.levels.assign(pyr.levels.begin(), pyr.levels.begin() + keep);
+        fewer.stats = pyr.stats;
+        fewer.stats.levels = keep;
+        fewer.stats.activeVoxels.resize(size_t(keep));
+        fewer.stats.voxelSize.resize(size_t(keep));
+        if (fewer.stats.topology.size() > size_t(keep)) fewer.stats.topology.resize(size_t(keep));
+        fewer.stats.reason = pyr.stats.reason + "; " + std::to_string(keep) + " kept: the fit on " +
+                             std::to_string(L + 1) + " missed S^0";
+        const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + keep);
+        say(o.fit, "path: paper on " + std::to_string(keep) + " level(s) tried (both paths missed S^0)");
+        FitResult r = extract_paper(volume, fewer, fewerFields, o, tStart);
+        const double miss = auto_miss_voxels(r.stats);
+        why << "; the paper path on " << keep << " level(s): " << std::setprecision(2) << miss << " voxels, "
+            << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
+        // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
+        // and is closer.
+        const size_t folds = r.stats.foldedEdgesAfterRepair, pickFolds = pick.stats.foldedEdgesAfterRepair;
+        if ((folds < pickFolds && miss <= std::max(bound, auto_miss_voxels(pick.stats))) ||
+            (folds <= pickFolds && closer(r.stats, pick.stats))) {
+            why << ": taken";
+            pick = std::move(r);
         }
     }
     pick.stats.pathReason = why.str();

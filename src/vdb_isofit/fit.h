@@ -172,9 +172,9 @@ enum class FitPath
     Auto,     ///< the paper's pyramid path, kept when it reaches S^0 (max error <= autoMaxErrorVoxels, every
               ///< vertex projected); else the topology path (topology_fit.h) runs too and the output closer to
               ///< S^0 is taken (a coarse level filled a concavity, or dilation changed the topology);
-              ///< where both miss and the level count was automatic, the paper path again on fewer levels
-              ///< (L, then 1), kept when closer without more folded edges. Cost: up to two more paper fits,
-              ///< on failure only
+              ///< where both miss (or the pick keeps a folded edge) and the level count was automatic, the
+              ///< paper path again on one level fewer, kept when closer without more folded edges. Cost: one
+              ///< more paper fit, on failure only
     Paper,    ///< always the pyramid path (paper section 4)
     Topology  ///< always the base map of the level-0 surface (base_map.h, topology_fit.h)
 };
