@@ -52,6 +52,13 @@ void write(const std::string& path, bool compress)
     writer->Update();
 }
 
+/// The whole file.
+std::string slurp(const std::string& path)
+{
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
 /// The file `path` cut to `size` bytes.
 void cut(const std::string& path, uintmax_t size) { fs::resize_file(path, size); }
 
@@ -197,11 +204,7 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
     const std::string good = temp_path("good.nrrd");
     write<itk::NrrdImageIO>(good, true);
     CHECK(read_scan(good).grid);
-    std::string bytes;
-    {
-        std::ifstream in(good, std::ios::binary);
-        bytes.assign(std::istreambuf_iterator<char>(in), {});
-    }
+    std::string bytes = slurp(good);
     bytes[bytes.size() - 8] = char(bytes[bytes.size() - 8] ^ 0x5a); // gzip trailer: CRC-32, then size
     const std::string bad = temp_path("bad_crc.nrrd");
     std::ofstream(bad, std::ios::binary) << bytes;
@@ -221,11 +224,7 @@ TEST_CASE("a MetaImage CompressedDataSize short of the stream is refused (MetaIO
     // record cut to a quarter: refused, naming what it announces; as written: read.
     const std::string good = temp_path("written_z.mha");
     write<itk::MetaImageIO>(good, true);
-    std::string bytes;
-    {
-        std::ifstream in(good, std::ios::binary);
-        bytes.assign(std::istreambuf_iterator<char>(in), {});
-    }
+    const std::string bytes = slurp(good);
     CHECK(read_scan(good).grid);
     const std::string key = "CompressedDataSize = ";
     const size_t at = bytes.find(key);
@@ -249,11 +248,7 @@ TEST_CASE("MetaImage records that come twice are refused before ITK reads", "[sc
     // line. Each repeat is refused with the record named; the header as written reads.
     const std::string good = temp_path("written.mha");
     write<itk::MetaImageIO>(good, false);
-    std::string bytes;
-    {
-        std::ifstream in(good, std::ios::binary);
-        bytes.assign(std::istreambuf_iterator<char>(in), {});
-    }
+    const std::string bytes = slurp(good);
     CHECK(read_scan(good).grid);
     const size_t data = bytes.find("ElementDataFile");
     REQUIRE(data != std::string::npos);
@@ -276,11 +271,7 @@ TEST_CASE("MetaImage string records longer than MetaIO's char[255] are refused b
     // catch. A header ITK wrote itself, with one record inserted (or replaced) before ElementDataFile.
     const std::string good = temp_path("written.mha");
     write<itk::MetaImageIO>(good, false);
-    std::string bytes;
-    {
-        std::ifstream in(good, std::ios::binary);
-        bytes.assign(std::istreambuf_iterator<char>(in), {});
-    }
+    const std::string bytes = slurp(good);
     const size_t ndims = bytes.find("NDims");
     REQUIRE(ndims != std::string::npos);
     for (const std::string name : {"Comment", "ObjectType", "ObjectSubType", "Name"}) {
