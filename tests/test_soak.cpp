@@ -53,6 +53,7 @@ TEST_CASE("soak: where both paths miss S^0, the paper path on fewer levels reach
     // The six volumes of seeds 1..1000 that the paper path (a concavity filled at level 1 of 2) and the
     // topology path both left 1.3-2.1 voxels off S^0, two of them with a folded edge: the paper path on
     // level 0 alone ends 0.32-0.48 voxels off, valid, with MC's topology (measured with gcc -O3).
+    // Without the retry these fail r.ok (gcc -O3).
     for (const uint64_t seed : {505u, 708u, 796u, 857u, 877u, 932u}) {
         const SoakCase c = make_soak_case(seed);
         const SoakResult r = run_soak_case(c);
@@ -60,6 +61,10 @@ TEST_CASE("soak: where both paths miss S^0, the paper path on fewer levels reach
         INFO(r.failure);
         CHECK(r.ok);
         CHECK(r.levels == 1);
-        CHECK(r.pathReason.find("the paper path on 1 level(s)") != std::string::npos);
+        // With gcc -O3 the pyramid has two levels and the retry is what reaches S^0; in the clang -O1
+        // sanitizer build four of them get one level from the start (the level rule's rounding), and the
+        // paper path reaches S^0 there directly.
+        const bool retried = r.pathReason.find("the paper path on 1 level(s)") != std::string::npos;
+        CHECK((retried || r.pathReason.find("the paper path reaches S^0") != std::string::npos));
     }
 }
