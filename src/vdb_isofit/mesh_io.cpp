@@ -369,7 +369,8 @@ Mesh read_ply(const std::string& path, const std::string& data)
                     const bool isIdx = p.name == "vertex_indices" || p.name == "vertex_index";
                     if (p.countType != Scalar::None) {
                         const double nd = cur.read(p.countType);
-                        if (nd < 0 || nd > 1e6) bad(path, "implausible face size");
+                        // !(in range): a float count type can hold NaN (ply fuzz target, UBSan: NaN cast to size_t)
+                        if (!(nd >= 0 && nd <= 1e6)) bad(path, "implausible face size");
                         const size_t n = static_cast<size_t>(nd);
                         if (isIdx) poly.resize(n);
                         for (size_t k = 0; k < n; ++k) {
