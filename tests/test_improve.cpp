@@ -110,6 +110,42 @@ TEST_CASE("base mesh, decimation and improvement are the same for 1 and 2 thread
     REQUIRE(a.points == b.points);
 }
 
+TEST_CASE("improve_base_mesh's parallel move checks give the serial result, also where many moves are undone", "[improve]")
+{
+    // A tight normal-turn bound and an error guard make smoothing undo many moves (kinds: fold/turn and
+    // distance), so the vertices after each undone one take the serial re-check; the parallel guess must
+    // then still give exactly the serial mesh, for 1 and 2 threads, at each voxel size.
+    for (double h : {0.005, 1.0, 3.7}) {
+        auto phi = make_level_set_grid(standard_shape(ShapeKind::Torus, 24, h), h);
+        const Mesh base = extract_base_mesh(*phi);
+        for (double turn : {60.0, 4.0}) {
+            auto run = [&](bool parallel, int threads, ImproveStats& st) {
+                tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+                Mesh m = base;
+                ImproveOptions io;
+                io.maxNormalChangeDegrees = turn;
+                io.maxErrorVoxels = 0.12;
+                io.parallelChecks = parallel;
+                st = improve_base_mesh(m, *phi, io);
+                return m;
+            };
+            ImproveStats s0, s1, s2;
+            const Mesh serial = run(false, 1, s0), p1 = run(true, 1, s1), p2 = run(true, 2, s2);
+            INFO("voxel " << h << ", turn bound " << turn << ": " << s0.rejectedMoves << " moves undone, "
+                          << s0.rejectedError << " by the guard, " << s0.flips << " flips");
+            CHECK(s0.rejectedMoves > 20);
+            CHECK(s0.rejectedError > 0);
+            REQUIRE(p1.triangles == serial.triangles);
+            REQUIRE(p1.points == serial.points);
+            REQUIRE(p2.triangles == serial.triangles);
+            REQUIRE(p2.points == serial.points);
+            CHECK(s1.rejectedMoves == s0.rejectedMoves);
+            CHECK(s2.rejectedError == s0.rejectedError);
+            REQUIRE_NOTHROW(require_valid(p2, "improve, parallel move checks"));
+        }
+    }
+}
+
 TEST_CASE("improve_base_mesh with an error guard keeps every face near the surface", "[improve]")
 {
     auto phi = make_level_set_grid(torus_shape(14.0, 12.75), 1.0);

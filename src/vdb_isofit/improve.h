@@ -30,6 +30,11 @@ struct ImproveOptions
     /// triangle would be farther than this from {phi = 0} (first-order |phi|/|grad phi|, voxels), so a
     /// coarse mesh cannot be smoothed across a narrow gap (a sulcus). 0 = no error guard. >= 0
     double maxErrorVoxels = 0.0;
+    /// true: the flip rule and the smoothing moves' checks are first evaluated in parallel on a guess of
+    /// the serial state (no earlier flip nearby; every earlier move in index order accepted), and only the
+    /// edges and vertices next to an earlier flip or rejected move are evaluated again serially; false:
+    /// all serially. The result is the same (tests compare both); false exists for that test.
+    bool parallelChecks = true;
 };
 
 struct ImproveStats
@@ -53,15 +58,16 @@ struct ImproveStats
 /// sum (valence - 6)^2 over the four vertices without dropping the smaller min angle below
 /// min(old, 25 deg), or raises the min angle by 5 deg at equal valence cost, on nearly flat edges only;
 /// (b) tangential smoothing towards the area-weighted centroid of the incident triangles' centroids,
-/// Jacobi into a buffer, each vertex then pulled back by newtonSteps Newton steps, moves that would fold
-/// or degenerate a triangle undone in index order.
+/// Jacobi into a buffer, each vertex then pulled back by newtonSteps Newton steps (in parallel), moves that
+/// would fold or degenerate a triangle undone in index order (checked in parallel, see parallelChecks).
 /// Measured at 16^3..32^3 (sphere, torus, thin shell, vessel; after decimate()): min-angle mean
 /// 41-44 -> 52-54 deg, share below 30 deg 2-5% -> 0 (0.9% on the 16^3 vessel), valence-6 share
 /// 0.41-0.72 -> 0.70-0.82, about 23% fewer triangles; 0.03-0.6 s for 0.6k-9k triangles.
 /// `phi` is the normalized field (phi < 0 inside) of the level the base mesh came from; vertices moved by
 /// smoothing or created by splits are pulled back onto {phi = 0} of trilinear phi with a few Newton steps.
 /// Topology (components, genus) is kept: every edit is checked locally and undone when it would break the
-/// closed oriented 2-manifold. Serial, deterministic. Cost O(rounds * triangles).
+/// closed oriented 2-manifold. Splits, collapses and flips are serial; the same result for any thread count.
+/// Cost O(rounds * triangles).
 ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi,
                                const ImproveOptions& options = {});
 
