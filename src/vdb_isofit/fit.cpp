@@ -683,6 +683,22 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     return res;
 }
 
+/// The pyramid without its coarsest level (at least two levels), its stats' reason extended by `why`: the
+/// input of Auto's retry.
+Pyramid without_coarsest(const Pyramid& pyr, const std::string& why)
+{
+    const size_t keep = pyr.levels.size() - 1;
+    Pyramid fewer;
+    fewer.levels.assign(pyr.levels.begin(), pyr.levels.begin() + std::ptrdiff_t(keep));
+    fewer.stats = pyr.stats;
+    fewer.stats.levels = int(keep);
+    fewer.stats.activeVoxels.resize(keep);
+    fewer.stats.voxelSize.resize(keep);
+    if (fewer.stats.topology.size() > keep) fewer.stats.topology.resize(keep);
+    fewer.stats.reason = pyr.stats.reason + "; " + why;
+    return fewer;
+}
+
 } // namespace
 
 FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
@@ -753,7 +769,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // Both miss: the paper path again on one level fewer (the coarsest dropped), whose coarse levels fill
     // less. Only for an automatic level count (levels the caller chose are kept).
     // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
-    // levels each, a concavity filled at level 1; two also kept a folded edge) ...
+    // levels each, a concavity filled at level 1; two also kept a folded edge) reach S^0 on one level,
+    // 0.32-0.48 voxels off.
     // A folded edge left by the repair counts as a miss too (the output is invalid): seeds 1266 and 1321 of
     // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path. Not retried:
     // failed projections alone within the bound (femur_fog: 1 vertex, 0.45 voxels; the retry on level 0
@@ -770,21 +787,13 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         // One level fewer only: each level dropped quadruples the base mesh, and level 0 alone from a deep
         // pyramid is a decimated marching-cubes mesh (measured with a second try on level 0 alone: bunny_ls,
         // armadillo and hand at 76-78% of MC's triangles instead of 20-25%, liver 2.6x the time).
-        const int keep = L;
-        Pyramid fewer;
-        fewer.levels.assign(pyr.levels.begin(), pyr.levels.begin() + keep);
-        fewer.stats = pyr.stats;
-        fewer.stats.levels = keep;
-        fewer.stats.activeVoxels.resize(size_t(keep));
-        fewer.stats.voxelSize.resize(size_t(keep));
-        if (fewer.stats.topology.size() > size_t(keep)) fewer.stats.topology.resize(size_t(keep));
-        fewer.stats.reason = pyr.stats.reason + "; " + std::to_string(keep) + " kept: the fit on " +
-                             std::to_string(L + 1) + " missed S^0";
-        const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + keep);
-        say(o.fit, "path: paper on " + std::to_string(keep) + " level(s) tried (both paths missed S^0)");
+        const Pyramid fewer = without_coarsest(pyr, std::to_string(L) + " kept: the fit on " + std::to_string(L + 1) +
+                                                        " missed S^0");
+        const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
+        say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (both paths missed S^0)");
         FitResult r = extract_paper(volume, fewer, fewerFields, o, tStart);
         const double miss = auto_miss_voxels(r.stats);
-        why << "; the paper path on " << keep << " level(s): " << std::setprecision(2) << miss << " voxels, "
+        why << "; the paper path on " << L << " level(s): " << std::setprecision(2) << miss << " voxels, "
             << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
         // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
         // and is closer.

@@ -17,6 +17,7 @@
 #include <fstream>
 #include <limits>
 #include <sstream>
+#include <set>
 #include <vector>
 
 namespace vdb_isofit {
@@ -299,16 +300,15 @@ void check_header_fields(const std::string& path, const std::string& format)
 {
     if (format != "metaimage") return;
     const std::string head = read_head(path);
-    std::vector<std::string> seen;
+    std::set<std::string> seen;
     for (const MetaRecord& r : meta_records(head)) {
         // MET_Read reads a record that comes twice twice, and what depends on it keeps the first one's
         // length: "NDims = 3", "DimSize = 54 4 3", "NDims = 4" left ITK a fourth size MetaIO never set, and
         // MetaIO then wrote its ASCII voxels past ITK's buffer (mha fuzz target: glibc's "free(): invalid
         // pointer" in Release, a corrupted libFuzzer vector under ASan). No writer repeats a record.
-        if (std::find(seen.begin(), seen.end(), r.name) != seen.end())
+        if (!seen.insert(r.name).second)
             throw InputError("'" + printable(path) + "' has the MetaImage header line '" + printable(r.name) +
                              " = ...' twice; the header is corrupt: keep one of them (it is text), or re-export it");
-        seen.push_back(r.name);
         // MET_Read keeps every record, known or not, in a MET_FieldRecordType whose name is a char[255]
         // filled by strcpy: a longer name overflows it (mha fuzz target: glibc's fortify check aborted the
         // process in MET_InitReadField; without it, memory past the record is overwritten).
