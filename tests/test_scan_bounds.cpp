@@ -164,6 +164,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
     struct Case { std::string file, expect; };
     const std::vector<Case> cases = {
         {"nrrd_gzip_bad_crc_teem_leak.nrrd", "has corrupt gzip data (zlib: incorrect data check, after 240 bytes)"},
+        // The same leak (CI's nrrd fuzz run, seed 1, after 20,122 executions): a stream cut inside its check
+        // value after all 240 bytes of voxels; teem reads the check value at the stream's end and fails.
+        {"nrrd_gzip_cut_in_check_value_teem_leak.nrrd", "has gzip data that ends inside its stream (after 240 bytes"},
         {"mha_ndims_4e29_metaio_hang.mha", "'NDims = 444444444444444444444444444443', which is not a dimension count from 1 to 10"},
         // ElementDataFile "LOC'<NUL>...%&...": MetaIO's file "LOC'" (missing; MetaIO leaked its ifstream).
         // (The fuzzer's file also repeats records, refused first since; "_deduplicated" keeps each once.)

@@ -14,6 +14,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <cctype>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -112,6 +113,50 @@ TEST_CASE("check_vdb: files OpenVDB writes pass, with every compression and half
     CHECK(layout.grids[1].treeChecked);
     CHECK(layout.grids[1].leaves == 1);
     CHECK(layout.grids[2].instance);
+}
+
+TEST_CASE("printable_excerpt: a long library message is cut, with its full length said", "[vdb_check][errors]")
+{
+    CHECK(printable_excerpt("Map AffineMap is not registered") == "Map AffineMap is not registered");
+    const std::string longName = "Map " + std::string(5000, ' ') + "\x01 is not registered";
+    const std::string cut = printable_excerpt(longName, 100);
+    CHECK(cut == "Map " + std::string(96, ' ') + "... (" + std::to_string(longName.size()) + " bytes in all)");
+    CHECK(printable_excerpt(longName).size() < 1100);
+}
+
+TEST_CASE("check_vdb: the file UUID must be OpenVDB's 36 characters, as boost's operator>> reads them",
+          "[vdb_check][errors]")
+{
+    auto grid = make_fog_grid(standard_shape(ShapeKind::Sphere, 16), 1.0);
+    grid->setName("density");
+    const std::string whole = slurp(write_grid("uuid.vdb", grid, openvdb::io::COMPRESS_BLOSC, false));
+    const size_t uuidAt = 8 + 4 + 8 + 1;
+    REQUIRE_NOTHROW(check(whole));
+    // OpenVDB 11 and later write upper-case hex in the same 8-4-4-4-12 form: it passes.
+    std::string upper = whole;
+    for (size_t i = uuidAt; i < uuidAt + 36; ++i) upper[i] = char(std::toupper(static_cast<unsigned char>(upper[i])));
+    CHECK_NOTHROW(check(upper));
+    // A byte inserted into the UUID (a space: boost skips it, so OpenVDB reads everything after it one
+    // byte later than a fixed 36-byte skip would), a hex digit replaced, a hyphen moved: refused.
+    std::string inserted = whole;
+    inserted.insert(uuidAt + 3, " ");
+    CHECK_THAT(message_of([&] { check(inserted); }), Catch::Contains("file UUID"));
+    std::string notHex = whole;
+    notHex[uuidAt] = 'g';
+    CHECK_THAT(message_of([&] { check(notHex); }), Catch::Contains("is not 36 hex digits and hyphens"));
+    std::string moved = whole;
+    std::swap(moved[uuidAt + 8], moved[uuidAt + 9]);
+    CHECK_THAT(message_of([&] { check(moved); }), Catch::Contains("file UUID"));
+    // The vdb fuzz target's input (a space inserted at the UUID's fourth byte): OpenVDB read its transform
+    // type name as 2.4 GB long and quoted all of it in its error; now refused by the check, in a short line.
+    const std::string path = temp_path("vdb_uuid_space.vdb");
+    std::filesystem::copy_file(std::filesystem::path(VDB_ISOFIT_SOURCE_DIR) / "tests" / "fuzz" / "regressions" /
+                                   "vdb_uuid_space_inserted_transform_string_2gb.vdb",
+                               path);
+    const std::string msg = message_of([&] { read_volume(path); });
+    CHECK_THAT(msg, Catch::Contains("the file UUID 'f3a 0c6a0"));
+    CHECK(msg.size() < 400);
+    CHECK_THROWS_AS(list_grids(path), InputError);
 }
 
 TEST_CASE("check_vdb: every cut of a file fails at once, and hostile counts and lengths are refused",

@@ -51,4 +51,10 @@ std::string printable(std::string_view text)
     return out;
 }
 
+std::string printable_excerpt(std::string_view text, size_t maxBytes)
+{
+    if (text.size() <= maxBytes) return printable(text);
+    return printable(text.substr(0, maxBytes)) + "... (" + std::to_string(text.size()) + " bytes in all)";
+}
+
 } // namespace vdb_isofit

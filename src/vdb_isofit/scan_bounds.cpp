@@ -228,6 +228,8 @@ struct Inflated
 {
     uint64_t bytes = 0;  ///< bytes it inflates to, counted up to the limit (and a little past it)
     std::string corrupt; ///< zlib's reason when the stream breaks before the limit is passed ("" = sound)
+    /// the data ran out inside a stream (no end marker or check value) before the limit was passed
+    bool truncated = false;
 };
 
 /// Inflates the data of `p` from `offset`, counting (not keeping) the output, until more than `limit`
@@ -255,7 +257,10 @@ Inflated inflated_size(const fs::path& p, uint64_t offset, uint64_t limit,
         in.read(reinterpret_cast<char*>(input.data()),
                 std::streamsize(std::min<uint64_t>(input.size(), inputLimit - consumed)));
         const auto got = in.gcount();
-        if (got <= 0) break;
+        if (got <= 0) {
+            r.truncated = !(ended && freshMember); // the file ended, not at a member's end
+            break;
+        }
         consumed += uint64_t(got);
         z.next_in = input.data();
         z.avail_in = uInt(got);
@@ -374,6 +379,7 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     long double available = raw;
     std::string unit = "bytes";
     long double need = announced;
+    long double cutAfter = -1; // inflated bytes before the file cut a compressed stream (-1: none was cut)
     if (d.encoding == Encoding::Text) {
         need = (long double)scan.voxels; // at least one character per voxel
         unit = "characters (one per voxel at least)";
@@ -396,6 +402,7 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
                 throw InputError(what + " has corrupt " + d.encodingName + " data (zlib: " + printable(got.corrupt) +
                                  ", after " + std::to_string(got.bytes) +
                                  " bytes); the file is damaged, re-download or re-export it");
+            if (got.truncated && cutAfter < 0) cutAfter = (long double)available + (long double)got.bytes;
             available += (long double)got.bytes;
         }
         unit = "bytes after decompression";
@@ -406,6 +413,14 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
                          " bytes) but its " + d.encodingName + " data holds only " +
                          std::to_string(uint64_t(available)) + " " + unit +
                          "; the file (or its data file) is truncated or its header is corrupt, re-export it");
+    // Enough data, but a stream that stops before its end: teem's gzip reader (ITK 5.2's NRRD) reads the
+    // check value at a stream's end and fails when the file ends first, leaking its open stream (56 KB;
+    // nrrd fuzz target: a stream cut inside its check value after all 240 bytes of voxels). MetaIO inflates
+    // only what it needs, so this is asked of NRRD alone.
+    if (scan.format == "nrrd" && cutAfter >= 0)
+        throw InputError(what + " has " + d.encodingName + " data that ends inside its stream (after " +
+                         std::to_string(uint64_t(cutAfter)) + " bytes, before the stream's end and check value); "
+                         "the file is truncated, re-download or re-export it");
 }
 
 } // namespace vdb_isofit

@@ -132,7 +132,7 @@ ScanVolume build_scan_grid(const RawScan& raw, ScanInfo info, const std::string&
         std::ostringstream os;
         os << "'" << path << "' has a voxel-to-world transform OpenVDB cannot hold (voxel sizes " << spacing[0]
            << " x " << spacing[1] << " x " << spacing[2] << ", origin " << origin[0] << ", " << origin[1] << ", "
-           << origin[2] << ": " << printable(e.what()) << "); the header is corrupt";
+           << origin[2] << ": " << printable_excerpt(e.what()) << "); the header is corrupt";
         throw InputError(os.str());
     }
 

@@ -380,10 +380,10 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     } catch (const InputError&) {
         throw;
     } catch (const itk::ExceptionObject& e) {
-        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + itk_reason(e) +
+        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + printable_excerpt(itk_reason(e)) +
                          "); the file is truncated or corrupt, re-export it");
     } catch (const std::exception& e) {
-        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + e.what() +
+        throw InputError("'" + path + "' cannot be read as " + info.format + " (" + printable_excerpt(e.what()) +
                          "); the file is truncated or corrupt, re-export it");
     }
     // MetaIO prints only when a read failed, and ITK 5.2 then returns what was read; GDCM pads cut-short

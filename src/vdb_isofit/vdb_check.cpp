@@ -17,6 +17,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cctype>
 #include <cstring>
 #include <map>
 #include <sstream>
@@ -441,7 +442,21 @@ VdbLayout check_vdb_bytes(const unsigned char* data, size_t size, const std::str
     const char hasOffsets = c.get<char>("grid offsets flag");
     if (hasOffsets != 1)
         c.fail("the file has no grid offsets (written to a stream); re-save it as a file with OpenVDB");
-    c.skip(36, "file UUID");
+    // OpenVDB 10 reads the UUID with boost's operator>>, which skips white space before every character
+    // and stops (failbit) at one that is not a hex digit or a hyphen where one belongs: a byte inserted
+    // there moved all that follows by one for OpenVDB and not for this check, which then passed a file
+    // whose transform string OpenVDB read as 2.4 GB long (vdb fuzz target). So the 36 bytes must be the
+    // canonical 8-4-4-4-12 form every OpenVDB writes.
+    {
+        const unsigned char* uuid = c.bytes(36, "file UUID");
+        for (int i = 0; i < 36; ++i) {
+            const bool hyphen = i == 8 || i == 13 || i == 18 || i == 23;
+            if (hyphen ? uuid[i] != '-' : !std::isxdigit(uuid[i]))
+                c.fail("the file UUID '" + std::string(reinterpret_cast<const char*>(uuid), 36) +
+                       "' is not 36 hex digits and hyphens (8-4-4-4-12), so OpenVDB would read the header "
+                       "that follows from another place");
+        }
+    }
     check_meta_map(c, "file metadata count", size, nullptr);
     const int32_t gridCount = c.get<int32_t>("grid count");
     // A descriptor takes at least three lengths and three offsets, a grid at least 4 + 4 + 4 bytes more.

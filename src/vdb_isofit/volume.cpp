@@ -113,7 +113,7 @@ void open_file(openvdb::io::File& file, const std::string& path, bool delayLoad 
     try {
         file.open(delayLoad);
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is not a readable .vdb file (" + printable(e.what()) +
+        throw InputError(quote(path) + " is not a readable .vdb file (" + printable_excerpt(e.what()) +
                          "); pass an OpenVDB .vdb file");
     }
 }
@@ -259,7 +259,7 @@ std::vector<std::string> list_grids(const std::string& path)
         auto grids = file.readAllGridMetadata();
         for (const auto& g : *grids) names.push_back(describe(*g));
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is truncated or corrupt (" + printable(e.what()) +
+        throw InputError(quote(path) + " is truncated or corrupt (" + printable_excerpt(e.what()) +
                          "); re-export the file");
     }
     file.close();
@@ -275,7 +275,7 @@ Volume prepare_typed(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr o
     try {
         return prepare(std::move(input), std::move(owned), options);
     } catch (const openvdb::Exception& e) {
-        throw InputError(std::string("the grid cannot be used: OpenVDB refused it (") + printable(e.what()) +
+        throw InputError(std::string("the grid cannot be used: OpenVDB refused it (") + printable_excerpt(e.what()) +
                          "); the file is corrupt or its transform is degenerate, re-export it");
     }
 }
@@ -331,7 +331,7 @@ Volume read_volume(const std::string& path, const VolumeOptions& options)
     } catch (const InputError&) {
         throw;
     } catch (const std::exception& e) {
-        throw InputError(quote(path) + " is truncated or corrupt (" + printable(e.what()) +
+        throw InputError(quote(path) + " is truncated or corrupt (" + printable_excerpt(e.what()) +
                          "); re-export or re-download the file");
     }
     file.close();
