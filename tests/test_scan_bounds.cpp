@@ -16,6 +16,9 @@
 
 #include <catch2/catch.hpp>
 
+#include <zlib.h>
+
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -155,6 +158,64 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
     }
 }
 
+namespace {
+
+/// `bytes` as one gzip member (zlib's deflate with a gzip wrapper).
+std::string gzip(const std::string& bytes)
+{
+    z_stream z{};
+    REQUIRE(deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) == Z_OK);
+    std::string out(deflateBound(&z, uLong(bytes.size())) + 32, '\0');
+    z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(bytes.data()));
+    z.avail_in = uInt(bytes.size());
+    z.next_out = reinterpret_cast<Bytef*>(out.data());
+    z.avail_out = uInt(out.size());
+    REQUIRE(deflate(&z, Z_FINISH) == Z_STREAM_END);
+    out.resize(out.size() - z.avail_out);
+    deflateEnd(&z);
+    return out;
+}
+
+} // namespace
+
+TEST_CASE("NRRD line and byte skips: honoured where teem reads the data, refused where they cannot hold",
+          "[scan_bounds]")
+{
+    // 60 floats, 20 of them 100: the same block read through each layout, or the named error.
+    std::string voxels(240, '\0');
+    const float hundred = 100.0f;
+    for (int i = 20; i < 40; ++i) std::memcpy(&voxels[size_t(4 * i)], &hundred, 4);
+    auto header = [](const std::string& encoding, const std::string& extra) {
+        return "NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nendian: little\nencoding: " + encoding + "\n" +
+               extra + "\n";
+    };
+    struct Case { std::string name, bytes, expect; };
+    const std::vector<Case> cases = {
+        {"skip_raw.nrrd", header("raw", "line skip: 2\nbyte skip: 4\n") + "junk line\nmore\nABCD" + voxels, ""},
+        {"skip_gzip.nrrd", header("gzip", "line skip: 1\nbyte skip: 8\n") + "skip me\n" + gzip("12345678" + voxels), ""},
+        {"skip_end.nrrd", header("raw", "byte skip: -1\n") + "some bytes before the data" + voxels, ""},
+        {"skip_gzip_short.nrrd", header("gzip", "byte skip: 100\n") + gzip(voxels),
+         "(240 bytes after a byte skip of 100) but its gzip data holds only 240"},
+        {"skip_gzip_end.nrrd", header("gzip", "byte skip: -1\n") + gzip(voxels), "'byte skip: -1'"},
+        // teem takes -2 as 4294967294 and refuses the file while ITK reads its header, before this check
+        {"skip_negative.nrrd", header("raw", "line skip: -2\n") + voxels, "skipping line 2 of 4294967294"},
+    };
+    for (const auto& c : cases) {
+        INFO(c.name);
+        const std::string path = temp_path(c.name);
+        std::ofstream(path, std::ios::binary) << c.bytes;
+        if (c.expect.empty()) {
+            const ScanVolume vol = read_scan(path);
+            CHECK(vol.info.dims == std::array<int64_t, 3>{{5, 4, 3}});
+            CHECK(vol.info.maxValue == 100.0);
+        } else {
+            const std::string msg = error_of(path);
+            CAPTURE(msg);
+            CHECK(msg.find(c.expect) != std::string::npos);
+        }
+    }
+}
+
 TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims, a NUL in a data file name: "
           "one InputError before ITK reads", "[scan_bounds]")
 {
@@ -167,6 +228,9 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         // The same leak (CI's nrrd fuzz run, seed 1, after 20,122 executions): a stream cut inside its check
         // value after all 240 bytes of voxels; teem reads the check value at the stream's end and fails.
         {"nrrd_gzip_cut_in_check_value_teem_leak.nrrd", "has gzip data that ends inside its stream (after 240 bytes"},
+        // "lineskip: 1 9 1" (teem reads the first number) before gzip data without a line break: teem started
+        // its stream elsewhere, failed and leaked it (CI's nrrd fuzz run at 62e9769, after 5,750 executions).
+        {"nrrd_gzip_line_skip_teem_leak.nrrd", "skips 1 lines ('line skip') before its data, but its data holds only 0"},
         {"mha_ndims_4e29_metaio_hang.mha", "'NDims = 444444444444444444444444444443', which is not a dimension count from 1 to 10"},
         // ElementDataFile "LOC'<NUL>...%&...": MetaIO's file "LOC'" (missing; MetaIO leaked its ifstream).
         // (The fuzzer's file also repeats records, refused first since; "_deduplicated" keeps each once.)

@@ -12,6 +12,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
+#include <cstdlib>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -37,6 +39,9 @@ struct DataLayout
     uint64_t dataStart = 0;       ///< attached: first byte after the header
     bool folderBound = false;     ///< a list or pattern of files: bounded by the folder's files
     uint64_t compressedSize = 0;  ///< MetaImage CompressedDataSize (0 = not given)
+    uint64_t lineSkip = 0;        ///< NRRD "line skip": lines of each data file before its data
+    int64_t byteSkip = 0;         ///< NRRD "byte skip": bytes after them (decompressed bytes for gzip; -1: data at the end)
+    bool skipUnreadable = false;  ///< a skip value teem would refuse or wrap (negative line skip, byte skip < -1)
 };
 
 std::string lower(std::string s)
@@ -94,6 +99,16 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
             else if (e == "ascii" || e == "text" || e == "txt" || e == "hex") d.encoding = Encoding::Text;
             else if (e == "gzip" || e == "gz") d.encoding = Encoding::Deflate;
             else d.encoding = Encoding::Unsupported;
+        } else if (field == "line skip" || field == "lineskip" || field == "byte skip" || field == "byteskip") {
+            // teem reads the first number of the value (sscanf "%u" and "%ld")
+            const char* v = value.c_str();
+            char* endp = nullptr;
+            errno = 0;
+            const long long n = std::strtoll(v, &endp, 10);
+            const bool line = field[0] == 'l';
+            if (endp == v || errno != 0 || (line ? n < 0 : n < -1)) d.skipUnreadable = true;
+            else if (line) d.lineSkip = uint64_t(n);
+            else d.byteSkip = int64_t(n);
         } else if (field == "data file" || field == "datafile") {
             if (value.rfind("LIST", 0) == 0 || value.find('%') != std::string::npos) d.folderBound = true;
             else d.files.push_back(data_file(path, value));
@@ -299,6 +314,32 @@ std::string read_head(const std::string& path)
     return head;
 }
 
+/// The offset after `lines` line breaks of `p` from `offset` (teem's line skip); throws an InputError
+/// naming `what` when the file ends first. Cost: reads up to that point.
+uint64_t after_lines(const fs::path& p, uint64_t offset, uint64_t lines, const std::string& what)
+{
+    if (lines == 0) return offset;
+    const uint64_t size = regular_size(p);
+    if (lines > size)
+        throw InputError(what + " skips " + std::to_string(lines) + " lines ('line skip') before its data, more than its " +
+                         std::to_string(size) + " bytes hold; the header is corrupt, re-export it");
+    std::ifstream in(p, std::ios::binary);
+    in.seekg(std::streamoff(offset));
+    std::vector<char> buf(1 << 16);
+    uint64_t pos = offset, seen = 0;
+    while (in) {
+        in.read(buf.data(), std::streamsize(buf.size()));
+        const auto got = in.gcount();
+        if (got <= 0) break;
+        for (std::streamsize i = 0; i < got; ++i)
+            if (buf[size_t(i)] == '\n' && ++seen == lines) return pos + uint64_t(i) + 1;
+        pos += uint64_t(got);
+    }
+    throw InputError(what + " skips " + std::to_string(lines) + " lines ('line skip') before its data, but its data "
+                     "holds only " + std::to_string(seen) + " line breaks; the file is truncated or its header is "
+                     "corrupt, re-export it");
+}
+
 } // namespace
 
 void check_header_fields(const std::string& path, const std::string& format)
@@ -374,6 +415,23 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     } else {
         for (const auto& f : d.files) sources.emplace_back(f, 0);
     }
+    // NRRD's line and byte skips move where teem starts reading each data file (nrrd fuzz target:
+    // "lineskip: 1" made teem start its gzip stream at the first line break inside it, fail, and leak the
+    // open stream, 23 KB, while this check inflated the stream from the header's end).
+    long double skippedInflated = 0; // gzip: byte skip counts decompressed bytes
+    if (!d.folderBound && (d.skipUnreadable || d.lineSkip > 0 || d.byteSkip != 0)) {
+        if (d.skipUnreadable)
+            throw InputError(what + " has a 'line skip' below 0 or a 'byte skip' below -1 (or not a number); the "
+                             "header is corrupt, correct that line (it is text) or re-export the file");
+        if (d.byteSkip == -1 && d.encoding != Encoding::Raw)
+            throw InputError(what + " has 'byte skip: -1' (data at the file's end) with " + d.encodingName +
+                             " data, which only raw data allows; correct the header (it is text) or re-export");
+        for (auto& [f, offset] : sources) {
+            offset = after_lines(f, offset, d.lineSkip, what);
+            if (d.byteSkip > 0 && d.encoding != Encoding::Deflate) offset += uint64_t(d.byteSkip);
+            if (d.byteSkip > 0 && d.encoding == Encoding::Deflate) skippedInflated += (long double)d.byteSkip;
+        }
+    }
     long double raw = 0;
     for (const auto& [f, offset] : sources) raw += (long double)(regular_size(f) - std::min(regular_size(f), offset));
     long double available = raw;
@@ -388,7 +446,8 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
             throw InputError(what + " announces " + std::to_string(d.compressedSize) +
                              " bytes of compressed data but holds " + std::to_string(uint64_t(raw)) +
                              "; the file is truncated or its header is corrupt, re-export it");
-        const uint64_t limit = announced > 1e18L ? uint64_t(1e18) : uint64_t(announced);
+        need = announced + skippedInflated;
+        const uint64_t limit = need > 1e18L ? uint64_t(1e18) : uint64_t(need);
         available = 0;
         for (const auto& [f, offset] : sources) {
             if ((long double)available >= need) break;
@@ -410,7 +469,9 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     if (need > available)
         throw InputError(what + " announces " + std::to_string(scan.voxels) + " voxels (" +
                          (announced > 1e18L ? std::string("over 10^18") : std::to_string(uint64_t(announced))) +
-                         " bytes) but its " + d.encodingName + " data holds only " +
+                         " bytes" +
+                         (skippedInflated > 0 ? " after a byte skip of " + std::to_string(uint64_t(skippedInflated)) : "") +
+                         ") but its " + d.encodingName + " data holds only " +
                          std::to_string(uint64_t(available)) + " " + unit +
                          "; the file (or its data file) is truncated or its header is corrupt, re-export it");
     // Enough data, but a stream that stops before its end: teem's gzip reader (ITK 5.2's NRRD) reads the
