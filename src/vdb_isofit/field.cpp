@@ -193,12 +193,14 @@ LevelField::Sampler::Sampler(const LevelField& field)
     // Without a distance grid the accessor is never used for distances; it points at phi's tree so that
     // the member is always valid.
     , mDistAcc(field.distance ? field.distance->getConstAccessor() : field.phi->getConstAccessor())
+    , mPhiMap(field.phi->transform().baseMap().get())
+    , mDistMap(field.distance ? field.distance->transform().baseMap().get() : nullptr)
 {
 }
 
 float LevelField::Sampler::phi(const Vec3& world) const
 {
-    const openvdb::Vec3d p = mField->phi->transform().worldToIndex(world);
+    const openvdb::Vec3d p = mPhiMap->applyInverseMap(world);
     return trilinear(mPhiAcc, mPhiLeaf, p, nullptr);
 }
 
@@ -211,12 +213,11 @@ Vec3 LevelField::Sampler::phiGradient(const Vec3& world) const
 
 float LevelField::Sampler::phiAndGradient(const Vec3& world, Vec3& gradient) const
 {
-    const openvdb::math::Transform& xform = mField->phi->transform();
-    const openvdb::Vec3d p = xform.worldToIndex(world);
+    const openvdb::Vec3d p = mPhiMap->applyInverseMap(world);
     openvdb::Vec3d g;
     const float value = trilinear(mPhiAcc, mPhiLeaf, p, &g);
     // Chain rule: d phi / d world = J^-T (d phi / d index), J the index-to-world Jacobian.
-    gradient = xform.baseMap()->applyIJT(g, p);
+    gradient = mPhiMap->applyIJT(g, p);
     return value;
 }
 
@@ -224,7 +225,7 @@ double LevelField::Sampler::distance(const Vec3& world) const
 {
     const double band = mField->bandWidth;
     if (mField->distance) {
-        const openvdb::Vec3d p = mField->distance->transform().worldToIndex(world);
+        const openvdb::Vec3d p = mDistMap->applyInverseMap(world);
         const double d = trilinear(mDistAcc, mDistLeaf, p, nullptr);
         return band > 0 ? std::clamp(d, -band, band) : d;
     }
@@ -237,11 +238,10 @@ Vec3 LevelField::Sampler::distanceGradient(const Vec3& world) const
 {
     Vec3 g;
     if (mField->distance) {
-        const openvdb::math::Transform& xform = mField->distance->transform();
-        const openvdb::Vec3d p = xform.worldToIndex(world);
+        const openvdb::Vec3d p = mDistMap->applyInverseMap(world);
         openvdb::Vec3d gi;
         trilinear(mDistAcc, mDistLeaf, p, &gi);
-        g = xform.baseMap()->applyIJT(gi, p);
+        g = mDistMap->applyIJT(gi, p);
     } else {
         Vec3 foot;
         local_distance(*this, world, foot, default_walk(*mField));

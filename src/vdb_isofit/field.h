@@ -66,6 +66,11 @@ struct LevelField
         openvdb::FloatGrid::ConstAccessor mDistAcc;
         mutable LeafCache mPhiLeaf;
         mutable LeafCache mDistLeaf;
+        // The grids' index-to-world maps, held as plain pointers: Transform::baseMap() returns a shared_ptr
+        // by value, and its atomic count, shared by every thread's sampler, cost ~6% of a band-distance
+        // run in contention alone. The grids are const and outlive the sampler.
+        const openvdb::math::MapBase* mPhiMap;
+        const openvdb::math::MapBase* mDistMap;
     };
 
     Sampler sampler() const { return Sampler(*this); }
