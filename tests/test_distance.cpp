@@ -127,14 +127,18 @@ TEST_CASE("d^0 of an analytic sphere and a hollow shell within 0.1 voxel across 
             VolumeOptions vo;
             vo.iso = ls ? 0.0 : 500.0;
             const Volume vol = make_volume(grid, vo);
-            for (DistanceMethod m : {DistanceMethod::Local, DistanceMethod::NewtonBand}) {
+            for (DistanceMethod m : {DistanceMethod::Local, DistanceMethod::NewtonBand, DistanceMethod::FootTransfer}) {
                 CAPTURE(shape.name, ls, distance_method_name(m));
                 DistanceOptions dopt;
                 dopt.method = m;
                 const LevelField f = build_distance_field(vol.phi, 0, dopt);
                 CHECK(f.bandWidth == Approx(3.0 * 0.5));
                 CHECK((f.distance == nullptr) == (m == DistanceMethod::Local));
-                const ErrorStats e = distance_error(f, shape, m == DistanceMethod::NewtonBand ? across - 0.5 : across, 11);
+                // FootTransfer passes the feet on beyond the fog's ramp: the whole band for both kinds.
+                const double range = m == DistanceMethod::FootTransfer ? 2.5
+                                     : m == DistanceMethod::NewtonBand ? across - 0.5
+                                                                       : across;
+                const ErrorStats e = distance_error(f, shape, range, 11);
                 CAPTURE(e.mean, e.max);
                 CHECK(e.max < 0.1);
                 CHECK(e.mean < 0.03);
@@ -190,7 +194,7 @@ TEST_CASE("distance fields are identical for 1 and 2 threads", "[distance][threa
     PyramidOptions po;
     po.levels = 3;
     const Pyramid pyr = build_pyramid(vol.phi, po);
-    for (DistanceMethod m : {DistanceMethod::FastSweeping, DistanceMethod::NewtonBand}) {
+    for (DistanceMethod m : {DistanceMethod::FastSweeping, DistanceMethod::NewtonBand, DistanceMethod::FootTransfer}) {
         CAPTURE(distance_method_name(m));
         DistanceOptions dopt;
         dopt.method = m;
@@ -226,4 +230,44 @@ TEST_CASE("distance options out of range throw OptionError", "[distance]")
     d.bandVoxels = 3.0;
     d.sweeps = 0;
     CHECK_THROWS_AS(build_distance_field(vol.phi, 0, d), OptionError);
+}
+
+TEST_CASE("foot transfer: within 0.1 voxel at voxel sizes 0.005 and 3.7 and on anisotropic voxels", "[distance]")
+{
+    DistanceOptions dopt;
+    dopt.method = DistanceMethod::FootTransfer;
+    for (double h : {0.005, 3.7}) {
+        CAPTURE(h);
+        const TestShape shape = standard_shape(ShapeKind::HollowSphere, 64, h);
+        const Volume vol = make_volume(make_level_set_grid(shape, h, 4.0));
+        size_t band = 0;
+        const LevelField f = build_distance_field(vol.phi, 0, dopt, &band);
+        REQUIRE(f.distance);
+        CHECK(f.bandWidth == Approx(3.0 * h));
+        CHECK(band > 0);
+        const ErrorStats e = distance_error(f, shape, 2.5, 5);
+        CAPTURE(e.mean, e.max);
+        CHECK(e.max < 0.1);
+        CHECK(e.mean < 0.03);
+    }
+    // Voxels 1 x 1 x 2 (the distance stage takes any linear map; the feet are compared in world units).
+    const TestShape shape = standard_shape(ShapeKind::Sphere, 64, 1.0);
+    openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(
+        openvdb::math::Mat4d(1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1));
+    auto ls = make_level_set_grid(shape, xf, 4.0);
+    const LevelField f = build_distance_field(ls, 0, dopt);
+    REQUIRE(f.distance);
+    DistanceOptions nb;
+    nb.method = DistanceMethod::NewtonBand;
+    const LevelField g = build_distance_field(ls, 0, nb);
+    // Errors in x voxels (1). Within 1.5 of them: as on cubic voxels. Across the band: no worse than the
+    // Newton walk at every voxel (both measured 0.27 at the band's edge, where the trilinear stencil
+    // spans 2 along z and reaches the clamped values).
+    const ErrorStats near = distance_error(f, shape, 1.5, 6), all = distance_error(f, shape, 2.5, 6),
+                     ref = distance_error(g, shape, 2.5, 6);
+    CAPTURE(near.mean, near.max, all.mean, all.max, ref.mean, ref.max);
+    CHECK(near.max < 0.05);
+    CHECK(near.mean < 0.03);
+    CHECK(all.max <= ref.max + 0.01);
+    CHECK(all.mean <= ref.mean + 0.005);
 }

@@ -253,8 +253,8 @@ int run(const CliOptions& o)
     if (!o.writePyramid.empty()) {
         const WritePyramidStats ws = write_pyramid(o.writePyramid, vol, pyr.levels, fields);
         progress("wrote " + o.writePyramid + ": " + std::to_string(ws.grids) + " grids, " +
-                 std::to_string(ws.bytes) + " bytes, " + fixed(ws.seconds) + " s (of which writing " +
-                 fixed(ws.secondsWrite) + " s)");
+                 std::to_string(ws.bytes) + " bytes, " + fixed(ws.seconds) + " s (levels " + fixed(ws.secondsLevels) +
+                 " s, distance grids " + fixed(ws.secondsDistance) + " s, writing " + fixed(ws.secondsWrite) + " s)");
     }
     // 5. The fitting pipeline (fit.h) on these levels, and its outputs.
     if (!o.output.empty()) {

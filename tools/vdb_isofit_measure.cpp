@@ -130,7 +130,8 @@ int main(int argc, char** argv)
         std::printf("pyramid, automatic             %7.3f s  (guard %.3f s) -> %d levels: %s\n", now_minus(t),
                     autoPyr.stats.secondsGuard, autoPyr.stats.levels, autoPyr.stats.reason.c_str());
 
-        for (DistanceMethod m : {DistanceMethod::FastSweeping, DistanceMethod::NewtonBand, DistanceMethod::Local}) {
+        for (DistanceMethod m : {DistanceMethod::FastSweeping, DistanceMethod::NewtonBand, DistanceMethod::FootTransfer,
+                                  DistanceMethod::Local}) {
             for (double band : {3.0, 2.0}) {
                 if (m == DistanceMethod::Local && band == 2.0) continue;
                 DistanceOptions dopt;

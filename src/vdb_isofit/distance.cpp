@@ -15,6 +15,8 @@
 #include <tbb/tick_count.h>
 
 #include <algorithm>
+#include <array>
+#include <limits>
 #include <cmath>
 #include <memory>
 
@@ -70,6 +72,164 @@ void finish_band(openvdb::FloatGrid& dist, const openvdb::FloatGrid& phi, float 
     dist.setGridClass(openvdb::GRID_LEVEL_SET);
 }
 
+/// The 3x3x3 leaves around a leaf: a voxel at local coordinates in [-8, 16) per axis is one pointer and
+/// one offset away, so a voxel's 26 neighbours cost no accessor walks (the transfer reads 26 per voxel).
+template<typename LeafType>
+struct LeafBlock
+{
+    std::array<const LeafType*, 27> leaves{};
+
+    template<typename AccT>
+    void fetch(AccT& acc, const openvdb::Coord& origin)
+    {
+        int i = 0;
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz)
+                    leaves[size_t(i++)] = acc.probeConstLeaf(origin.offsetBy(dx * DIM, dy * DIM, dz * DIM));
+    }
+    const LeafType* at(int x, int y, int z, openvdb::Index& off) const
+    {
+        off = offset(x & 7, y & 7, z & 7);
+        return leaves[size_t(((x + DIM) >> 3) * 9 + ((y + DIM) >> 3) * 3 + ((z + DIM) >> 3))];
+    }
+};
+
+using IntTreeT = openvdb::Int32Tree;
+using IntLeafT = IntTreeT::LeafNodeType;
+
+/// A crossing voxel's surface foot: index-space position and unit world normal.
+struct Foot
+{
+    openvdb::Vec3d index;
+    openvdb::Vec3d normal;
+};
+
+/// FootTransfer (see distance.h). `local` is the level without a distance grid (its sampler walks phi).
+openvdb::FloatGrid::Ptr foot_transfer_band(const LevelField& local, int dilation, float band)
+{
+    const openvdb::FloatGrid& phi = *local.phi;
+    const openvdb::math::MapBase::ConstPtr map = phi.transform().baseMap();
+    const double h = local.voxelSize;
+    // Cumulative layer masks: layers[k] holds the voxels within Chebyshev distance k of a crossing voxel.
+    std::vector<openvdb::BoolTree::Ptr> layers(size_t(dilation) + 1);
+    layers[0] = surface_band_mask(phi, 0);
+    for (size_t k = 1; k < layers.size(); ++k) {
+        layers[k] = std::make_shared<openvdb::BoolTree>(*layers[k - 1]);
+        openvdb::tools::dilateActiveValues(*layers[k], 1, openvdb::tools::NN_FACE_EDGE_VERTEX,
+                                           openvdb::tools::IGNORE_TILES);
+    }
+    const openvdb::BoolTree& full = *layers.back();
+    openvdb::FloatGrid::Ptr dist = band_grid(phi, full, band); // values: phi (its sign) until overwritten
+    // Every band voxel names its foot by an index into `feet` (-1: none). 4 bytes per voxel rather than a
+    // foot and a normal each (24): the trees' fresh pages cost more than the lookups on this machine.
+    IntTreeT ref(full, -1, -1, openvdb::TopologyCopy());
+    // Index-space differences to world: the (constant) Jacobian's columns.
+    const openvdb::Vec3d J[3] = {map->applyJacobian(openvdb::Vec3d(1, 0, 0)),
+                                 map->applyJacobian(openvdb::Vec3d(0, 1, 0)),
+                                 map->applyJacobian(openvdb::Vec3d(0, 0, 1))};
+
+    // Layer 0: the Newton walk (within a voxel of S^l here, so it converges in a few steps). Feet are
+    // numbered in leaf order, then voxel order: the same numbers for any thread count.
+    std::vector<const BoolLeafT*> crossing;
+    layers[0]->getNodes(crossing);
+    std::vector<size_t> first(crossing.size() + 1, 0);
+    for (size_t n = 0; n < crossing.size(); ++n) first[n + 1] = first[n] + crossing[n]->onVoxelCount();
+    if (first.back() > size_t(std::numeric_limits<int32_t>::max()))
+        throw InternalError("foot transfer: more than 2^31 crossing voxels at one level");
+    std::vector<Foot> feet(first.back());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, crossing.size(), 4), [&](const tbb::blocked_range<size_t>& r) {
+        const LevelField::Sampler smp(local);
+        for (size_t n = r.begin(); n != r.end(); ++n) {
+            const BoolLeafT& m = *crossing[n];
+            LeafT* d = dist->tree().probeLeaf(m.origin());
+            IntLeafT* rl = ref.probeLeaf(m.origin());
+            size_t idx = first[n];
+            for (auto it = m.cbeginValueOn(); it; ++it, ++idx) {
+                const openvdb::Index i = it.pos();
+                const openvdb::Coord c = m.offsetToGlobalCoord(i);
+                const Vec3 w = map->applyMap(c.asVec3d());
+                const bool inside = d->getValue(i) < 0.0f;
+                Vec3 foot;
+                if (!smp.surfaceFoot(w, 2.0 * h, foot)) {
+                    d->setValueOnly(i, inside ? -band : band);  // flat field: no foot to pass on
+                    continue;
+                }
+                d->setValueOnly(i, float((inside ? -1.0 : 1.0) * (w - foot).length()));
+                const Vec3 g = smp.phiGradient(foot);
+                const double gl = g.length();
+                if (!(gl > 0.0)) continue;
+                feet[idx] = Foot{map->applyInverseMap(foot), g / gl};
+                rl->setValueOnly(i, int32_t(idx));
+            }
+        }
+    });
+    // Layers 1..D: each voxel takes the nearest foot among its 26 neighbours of the layers before. A pass
+    // reads only voxels of earlier layers and writes only its own layer's, so it has no races and its
+    // result does not depend on the order of the leaves.
+    for (size_t k = 1; k < layers.size(); ++k) {
+        std::vector<const BoolLeafT*> leaves;
+        layers[k]->getNodes(leaves);
+        const openvdb::BoolTree& prev = *layers[k - 1];
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size(), 4), [&](const tbb::blocked_range<size_t>& r) {
+            openvdb::tree::ValueAccessor<const openvdb::BoolTree> prevAcc(prev);
+            openvdb::tree::ValueAccessor<const IntTreeT> refAcc(ref);
+            LeafBlock<BoolLeafT> pb;
+            LeafBlock<IntLeafT> rb;
+            for (size_t n = r.begin(); n != r.end(); ++n) {
+                const BoolLeafT& m = *leaves[n];
+                const openvdb::Coord o = m.origin();
+                pb.fetch(prevAcc, o);
+                rb.fetch(refAcc, o);
+                const BoolLeafT* here = pb.leaves[13];
+                LeafT* d = dist->tree().probeLeaf(o);
+                IntLeafT* rl = ref.probeLeaf(o);
+                for (auto it = m.cbeginValueOn(); it; ++it) {
+                    const openvdb::Index i = it.pos();
+                    if (here && here->isValueOn(i)) continue;  // an earlier layer's voxel
+                    const int x = int(i >> 6), y = int((i >> 3) & 7), z = int(i & 7);
+                    const openvdb::Vec3d p = m.offsetToGlobalCoord(i).asVec3d();
+                    double best = std::numeric_limits<double>::infinity();
+                    openvdb::Vec3d bestWorld(0.0);
+                    int32_t bestRef = -1;
+                    int32_t seen = -1;  // neighbours mostly share feet: skip a repeat of the last one
+                    for (int dx = -1; dx <= 1; ++dx)
+                        for (int dy = -1; dy <= 1; ++dy)
+                            for (int dz = -1; dz <= 1; ++dz) {
+                                if (!(dx | dy | dz)) continue;
+                                openvdb::Index off;
+                                const BoolLeafT* pm = pb.at(x + dx, y + dy, z + dz, off);
+                                if (!pm || !pm->isValueOn(off)) continue;
+                                const int32_t fr = rb.at(x + dx, y + dy, z + dz, off)->getValue(off);
+                                if (fr < 0 || fr == seen) continue;
+                                seen = fr;
+                                const openvdb::Vec3d rel = feet[size_t(fr)].index - p;  // q - p, index space
+                                const openvdb::Vec3d wv = J[0] * rel[0] + J[1] * rel[1] + J[2] * rel[2];
+                                const double d2 = wv.lengthSqr();
+                                if (d2 < best || (d2 == best && fr < bestRef)) {
+                                    best = d2;
+                                    bestWorld = wv;
+                                    bestRef = fr;
+                                }
+                            }
+                    const bool inside = d->getValue(i) < 0.0f;
+                    if (bestRef < 0) {
+                        d->setValueOnly(i, inside ? -band : band);
+                        continue;
+                    }
+                    // The distance from the foot's tangent plane: exact for a plane wherever the foot lies
+                    // on it, and on a curved surface its error is d/R times that of the distance to the foot
+                    // itself (lateral offset t: ~t^2 d / 2R^2 against ~t^2 / 2d).
+                    const double plane = std::abs(bestWorld.dot(feet[size_t(bestRef)].normal));
+                    d->setValueOnly(i, float(inside ? -plane : plane));
+                    rl->setValueOnly(i, bestRef);
+                }
+            }
+        });
+    }
+    return dist;
+}
+
 } // namespace
 
 const char* distance_method_name(DistanceMethod m)
@@ -77,6 +237,7 @@ const char* distance_method_name(DistanceMethod m)
     switch (m) {
     case DistanceMethod::Local: return "local";
     case DistanceMethod::NewtonBand: return "newton-band";
+    case DistanceMethod::FootTransfer: return "foot-transfer";
     case DistanceMethod::FastSweeping: return "fast-sweeping";
     }
     return "?";
@@ -173,15 +334,19 @@ LevelField build_distance_field(openvdb::FloatGrid::ConstPtr phi, int level, con
     // Crossing voxels are within one voxel of S^l; a voxel within bandVoxels of S^l is within
     // ceil(bandVoxels) + 1 (Chebyshev) of a crossing voxel.
     const int dilation = int(std::ceil(options.bandVoxels)) + 1;
-    const auto mask = surface_band_mask(*phi, dilation);
     const float band = float(f.bandWidth);
     openvdb::FloatGrid::Ptr dist;
-    if (options.method == DistanceMethod::FastSweeping) {
+    if (options.method == DistanceMethod::FootTransfer && phi->transform().isLinear()) {
+        LevelField local = f;  // distance == null: the sampler's local estimate
+        dist = foot_transfer_band(local, dilation, band);
+    } else if (options.method == DistanceMethod::FastSweeping) {
+        const auto mask = surface_band_mask(*phi, dilation);
         auto grid = band_grid(*phi, *mask, std::numeric_limits<float>::max());
         dist = openvdb::tools::sdfToSdf(*grid, 0.0f, options.sweeps);
         if (!dist) throw InternalError("fast sweeping returned no grid");
         dist->setTransform(phi->transform().copy());
     } else {
+        const auto mask = surface_band_mask(*phi, dilation);
         dist = band_grid(*phi, *mask, band);
         LevelField local = f;  // distance == null: the sampler's local estimate
         openvdb::tree::LeafManager<TreeT> leaves(dist->tree());

@@ -11,6 +11,14 @@
 ///   three on curved test surfaces and removes the up-front cost that dominated the pipeline.
 /// - NewtonBand: the same local estimate evaluated once at every voxel of the band and stored as a grid
 ///   (then sampled trilinearly); cost O(band voxels), parallel.
+/// - FootTransfer: the NewtonBand estimate on the crossing voxels only (those with a face neighbour on the
+///   other side, within a voxel of S^l), each keeping its surface foot and the unit normal there; then,
+///   layer by layer outward (Chebyshev distance 1, 2, ... to the crossing voxels), every band voxel takes
+///   the nearest foot among its 26 neighbours of the layers before and its distance from that foot's
+///   tangent plane (a closest-point transfer, as in Danielsson's vector distance transform). Cost
+///   O(crossing voxels) Newton walks plus 26 reads per band voxel: ~10x cheaper than NewtonBand, and
+///   unlike it exact beyond a fog volume's ramp, where phi is flat and no walk sees the surface.
+///   Linear transforms only (every level of a Volume has one); others fall back to NewtonBand.
 /// - FastSweeping: OpenVDB's tools::sdfToSdf (the Eikonal solver, first order) on a grid restricted to the
 ///   band topology; cost O(band voxels) with a larger constant.
 /// The band is the set of voxels with a 6-neighbour on the other side of S^l (found leaf by leaf, with a
@@ -18,8 +26,10 @@
 /// follows the surface's area, not the volume's size. Beyond the band d^l is clamped to +-bandWidth with
 /// the right sign (inactive values flood-filled).
 ///
-/// Determinism: every band voxel's value is a function of phi^l alone (Local, NewtonBand) or OpenVDB's
-/// sweeps over fixed voxel orderings (FastSweeping); the result does not depend on the thread count.
+/// Determinism: every band voxel's value is a function of phi^l alone (Local, NewtonBand), of phi^l and
+/// the finished earlier layers (FootTransfer: each layer is a parallel pass that reads only earlier ones)
+/// or OpenVDB's sweeps over fixed voxel orderings (FastSweeping); the result does not depend on the thread
+/// count.
 
 #include "vdb_isofit/field.h"
 
@@ -34,10 +44,11 @@ enum class DistanceMethod
 {
     Local,       ///< on demand in the sampler; no grid
     NewtonBand,  ///< local estimate stored on the band
+    FootTransfer, ///< local estimate on the crossing voxels, nearest-foot transfer to the rest of the band
     FastSweeping ///< tools::sdfToSdf on the band
 };
 
-/// "local", "newton-band", "fast-sweeping".
+/// "local", "newton-band", "foot-transfer", "fast-sweeping".
 const char* distance_method_name(DistanceMethod m);
 
 struct DistanceOptions

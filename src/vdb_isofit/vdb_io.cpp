@@ -9,7 +9,7 @@
 #include "vdb_isofit/pyramid.h"
 
 #include <openvdb/io/File.h>
-#include <openvdb/tools/ValueTransformer.h>
+#include <openvdb/tree/LeafManager.h>
 
 #include <tbb/tick_count.h>
 
@@ -99,12 +99,19 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
     const double s = volume.sign, iso = volume.iso;
     for (size_t l = 0; l < levels.size(); ++l) {
         openvdb::FloatGrid::Ptr g = levels[l]->deepCopy();
-        // Back to the input's units: f = iso + s * phi.
+        // Back to the input's units: f = iso + s * phi. Leaf buffers directly, in parallel (a tree value
+        // iterator over every voxel cost 0.3 s on a dense 256^3 level, more than writing it), then the tiles.
+        const auto to_input = [s, iso](float v) { return float(iso + s * double(v)); };
         const float bg = g->background();
-        openvdb::tools::foreach(g->beginValueAll(), [s, iso](const openvdb::FloatGrid::ValueAllIter& it) {
-            it.setValue(float(iso + s * double(*it)));
+        openvdb::tree::LeafManager<openvdb::FloatTree> leaves(g->tree());
+        leaves.foreach([&to_input](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
+            float* v = leaf.buffer().data();
+            for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE; ++i) v[i] = to_input(v[i]);
         });
-        g->tree().root().setBackground(float(iso + s * double(bg)), false);
+        auto tiles = g->tree().beginValueAll();
+        tiles.setMaxDepth(openvdb::FloatTree::ValueAllIter::LEAF_DEPTH - 1);
+        for (; tiles; ++tiles) tiles.setValue(to_input(*tiles));
+        g->tree().root().setBackground(to_input(bg), false);
         g->setGridClass(volume.inputClass);
         // Anisotropic input fitted in a cubic index space: the grids go out on the input's own transform
         // (level l: its 2^l blocks), so they overlay the input and the meshes in Houdini or Blender.
@@ -113,11 +120,12 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
         add_meta(*g, volume, int(l), iso);
         grids.push_back(g);
     }
+    const tbb::tick_count tLevels = tbb::tick_count::now();
     for (size_t l = 0; l < fields.size(); ++l) {
         openvdb::FloatGrid::ConstPtr d = fields[l].distance;
         if (!d) {
             DistanceOptions o;
-            o.method = DistanceMethod::NewtonBand;
+            o.method = DistanceMethod::FootTransfer;
             o.bandVoxels = fields[l].bandWidth > 0 ? fields[l].bandWidth / fields[l].voxelSize : 3.0;
             d = build_distance_field(fields[l].phi, int(l), o).distance;
         }
@@ -144,6 +152,8 @@ WritePyramidStats write_pyramid(const std::string& path, const Volume& volume,
     st.bytes = size_t(fs::file_size(p, ec));
     const tbb::tick_count t2 = tbb::tick_count::now();
     st.seconds = (t2 - t0).seconds();
+    st.secondsLevels = (tLevels - t0).seconds();
+    st.secondsDistance = (t1 - tLevels).seconds();
     st.secondsWrite = (t2 - t1).seconds();
     return st;
 }

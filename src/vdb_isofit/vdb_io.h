@@ -43,7 +43,9 @@ struct WritePyramidStats
     size_t grids = 0;      ///< grids written
     size_t bytes = 0;      ///< file size
     double seconds = 0.0;  ///< conversion, distance grids and writing, seconds
-    double secondsWrite = 0.0; ///< of which serializing the finished grids to the file, seconds
+    double secondsLevels = 0.0;   ///< of which converting the levels back to the input's units, seconds
+    double secondsDistance = 0.0; ///< of which building the distance grids the fit did not keep, seconds
+    double secondsWrite = 0.0;    ///< of which serializing the finished grids to the file, seconds
 };
 
 /// Write the hierarchy. `levels` are phi^0..phi^L (pyramid.h), `fields` the matching LevelFields (may be
