@@ -176,18 +176,31 @@ openvdb::FloatGrid::Ptr foot_transfer_band(const LevelField& local, int dilation
             openvdb::tree::ValueAccessor<const IntTreeT> refAcc(ref);
             LeafBlock<BoolLeafT> pb;
             LeafBlock<IntLeafT> rb;
+            int32_t pad[DIM + 2][DIM + 2][DIM + 2];
             for (size_t n = r.begin(); n != r.end(); ++n) {
                 const BoolLeafT& m = *leaves[n];
                 const openvdb::Coord o = m.origin();
+                const BoolLeafT* here = prevAcc.probeConstLeaf(o);
+                if (here && here->getValueMask() == m.getValueMask()) continue;  // no voxel of layer k here
                 pb.fetch(prevAcc, o);
                 rb.fetch(refAcc, o);
-                const BoolLeafT* here = pb.leaves[13];
+                // The earlier layers' feet around this leaf, -1 elsewhere, gathered once: a layer is a thin
+                // shell, so a leaf holds ~100 of its voxels, and 26 reads each through the leaf pointers cost
+                // more than these 1000.
+                for (int x = -1; x <= DIM; ++x)
+                    for (int y = -1; y <= DIM; ++y)
+                        for (int z = -1; z <= DIM; ++z) {
+                            openvdb::Index off;
+                            const BoolLeafT* pm = pb.at(x, y, z, off);
+                            pad[x + 1][y + 1][z + 1] =
+                                pm && pm->isValueOn(off) ? rb.at(x, y, z, off)->getValue(off) : int32_t(-1);
+                        }
                 LeafT* d = dist->tree().probeLeaf(o);
                 IntLeafT* rl = ref.probeLeaf(o);
                 for (auto it = m.cbeginValueOn(); it; ++it) {
                     const openvdb::Index i = it.pos();
                     if (here && here->isValueOn(i)) continue;  // an earlier layer's voxel
-                    const int x = int(i >> 6), y = int((i >> 3) & 7), z = int(i & 7);
+                    const int x = int(i >> 6) + 1, y = int((i >> 3) & 7) + 1, z = int(i & 7) + 1;
                     const openvdb::Vec3d p = m.offsetToGlobalCoord(i).asVec3d();
                     double best = std::numeric_limits<double>::infinity();
                     openvdb::Vec3d bestWorld(0.0);
@@ -196,12 +209,8 @@ openvdb::FloatGrid::Ptr foot_transfer_band(const LevelField& local, int dilation
                     for (int dx = -1; dx <= 1; ++dx)
                         for (int dy = -1; dy <= 1; ++dy)
                             for (int dz = -1; dz <= 1; ++dz) {
-                                if (!(dx | dy | dz)) continue;
-                                openvdb::Index off;
-                                const BoolLeafT* pm = pb.at(x + dx, y + dy, z + dz, off);
-                                if (!pm || !pm->isValueOn(off)) continue;
-                                const int32_t fr = rb.at(x + dx, y + dy, z + dz, off)->getValue(off);
-                                if (fr < 0 || fr == seen) continue;
+                                const int32_t fr = pad[x + dx][y + dy][z + dz];
+                                if (fr < 0 || fr == seen) continue;  // (the voxel itself is -1: layer k)
                                 seen = fr;
                                 const openvdb::Vec3d rel = feet[size_t(fr)].index - p;  // q - p, index space
                                 const openvdb::Vec3d wv = J[0] * rel[0] + J[1] * rel[1] + J[2] * rel[2];
