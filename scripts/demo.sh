@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 BUILD=${BUILD_DIR:-build}
 OUT=${DEMO_OUT:-demo_out}
 cmake -S . -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null
-cmake --build "$BUILD" -j"$(nproc)" --target vdb_isofit_cli vdb_isofit_synth
+cmake --build "$BUILD" -j"$(nproc)" --target vdb_isofit_cli vdb_isofit_launcher vdb_isofit_synth
 mkdir -p "$OUT"
 echo "== sample volume: CT-like open vessel, 256^3 dense fog grid (material 1000, air 0, blur, 2% noise)"
 "$BUILD/tools/vdb_isofit_synth" vessel "$OUT/vessel.vdb"

@@ -12,10 +12,10 @@ target_include_directories(vdb_isofit_tests SYSTEM PRIVATE ${ITK_INCLUDE_DIRS} $
 set_source_files_properties(scan_fixtures.cpp test_scan_bounds.cpp PROPERTIES COMPILE_OPTIONS "${VDB_ISOFIT_ITK_CLANG_COMPAT}")
 target_link_libraries(vdb_isofit_tests PRIVATE ${ITK_LIBRARIES} ${VDB_ISOFIT_NIFTI2_LIBRARY} ${VDB_ISOFIT_ZNZ_LIBRARY})
 target_compile_definitions(vdb_isofit_tests PRIVATE
-  VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_cli>"
+  VDB_ISOFIT_CLI="$<TARGET_FILE:vdb_isofit_launcher>"
   VDB_ISOFIT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # Test files go to each test case's own fresh directory (helpers.h temp_dir), never to a fixed path.
-add_dependencies(vdb_isofit_tests vdb_isofit_cli)
+add_dependencies(vdb_isofit_tests vdb_isofit_cli vdb_isofit_launcher)
 catch_discover_tests(vdb_isofit_tests)
 
 # The random-volume soak over any seed range (scripts/soak.sh runs 1000; the CTest [soak] case runs 30).
@@ -32,6 +32,6 @@ set_tests_properties(package-consumer PROPERTIES LABELS package TIMEOUT 600)
 # vdb_isofit's outputs (PLY and OBJ meshes, the --write-pyramid .vdb) imported in Debian's headless Blender:
 # counts, boxes and grid names as Blender sees them. Skipped (exit 77), not passed, without Blender.
 add_test(NAME blender-import
-  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/blender/run.sh $<TARGET_FILE_DIR:vdb_isofit_cli>
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/blender/run.sh $<TARGET_FILE_DIR:vdb_isofit_launcher>
     ${CMAKE_CURRENT_BINARY_DIR}/blender)
 set_tests_properties(blender-import PROPERTIES LABELS blender SKIP_RETURN_CODE 77 TIMEOUT 600)

@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 #include <openvdb/io/File.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -73,8 +74,8 @@ TEST_CASE("CLI: runs input, pyramid and distance fields and writes --write-pyram
 
 TEST_CASE("CLI: the same mesh bytes with and without huge pages for the heap, for 1 and 2 threads", "[cli][threads]")
 {
-    // main() re-executes itself once with glibc.malloc.hugetlb=1 when the kernel offers huge pages on
-    // request; VDB_ISOFIT_HUGETLB=0 turns that off. Allocation never reaches the results.
+    // The launcher starts the CLI proper with glibc.malloc.hugetlb=1 when the kernel offers huge pages on
+    // request (huge_pages.h); VDB_ISOFIT_HUGETLB=0 turns that off. Allocation never reaches the results.
     const std::string in = temp_path("cli_hugetlb.vdb");
     {
         openvdb::io::File f(in);
@@ -95,6 +96,28 @@ TEST_CASE("CLI: the same mesh bytes with and without huge pages for the heap, fo
             CHECK(!meshes.back().empty());
         }
     for (size_t k = 1; k < meshes.size(); ++k) CHECK(meshes[k] == meshes[0]);
+}
+
+TEST_CASE("CLI launcher: starts the CLI proper and exits 2 with one line when it is missing", "[cli][errors]")
+{
+    // VDB_ISOFIT_CLI is the launcher (bin/vdb_isofit); the CLI proper, vdb_isofit-core, is next to it here.
+    CHECK(fs::exists(fs::path(VDB_ISOFIT_CLI).parent_path() / "vdb_isofit-core"));
+    const CliResult ok = run_cli("--version");
+    CHECK(ok.status == 0);
+    CHECK(ok.out.rfind("vdb_isofit ", 0) == 0);
+    // A launcher alone (no vdb_isofit-core beside it, no ../libexec): one line naming the fix.
+    const fs::path bin = fs::path(temp_path("lonely")) / "bin";
+    fs::create_directories(bin);
+    fs::copy_file(VDB_ISOFIT_CLI, bin / "vdb_isofit");
+    const std::string err = temp_path("lonely_err.txt");
+    const int rc = std::system((q((bin / "vdb_isofit").string()) + " --version >/dev/null 2>" + q(err)).c_str());
+    CHECK(WIFEXITED(rc));
+    CHECK(WEXITSTATUS(rc) == 2);
+    const std::string msg = slurp(err);
+    CHECK(std::count(msg.begin(), msg.end(), '\n') == 1);
+    CHECK(msg.find("cannot start the CLI proper") != std::string::npos);
+    CHECK(msg.find("vdb_isofit-core") != std::string::npos);
+    CHECK(msg.find("reinstall vdb_isofit") != std::string::npos);
 }
 
 TEST_CASE("CLI: every bad input gives one stderr line, exit 1 and no output file", "[cli][errors]")

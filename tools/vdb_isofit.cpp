@@ -3,6 +3,7 @@
 // and one try/catch that turns an exception into one stderr line and an exit status
 // (0 ok, 2 usage error, 1 any other error). No algorithm lives here.
 #include "cli_args.h"
+#include "huge_pages.h"
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/printable.h"
@@ -327,34 +328,14 @@ int run(const CliOptions& o)
 }
 
 #ifdef __GLIBC__
-/// Transparent huge pages for malloc's heap, by re-executing once with glibc's tunable
-/// glibc.malloc.hugetlb=1 (glibc >= 2.35; tunables are read only at process start, so there is no call
-/// for it). Why: the volume stages touch every page of the grids once (leaf buffers, pyramid levels,
-/// marking trees), and on a virtual machine a 4 KiB page fault costs ~4.4 us of CPU (measured: first touch
-/// of 64 MiB, 0.29 s CPU; with MADV_HUGEPAGE 0.01 s). Measured on the 512^3 CT vessel's volume stages:
-/// 195k -> 13k page faults, task clock 7.5-11.7 -> 5.9-7.1 s (one thread, loaded machine); on the 256^3
-/// one 31k -> 4k faults, -10 to -15% CPU; same output bytes (allocation addresses never reach results).
-/// Only when the kernel gives huge pages on request ("[madvise]"; "[always]" needs nothing, "[never]"
-/// gives nothing) and the user has not set the tunable; VDB_ISOFIT_HUGETLB=0 turns it off. If the exec
-/// fails, the run goes on as before.
+/// Huge pages for the heap (huge_pages.h) when this CLI is run directly rather than through the launcher:
+/// re-execute once with the tunable. If the exec fails (no /proc), the run goes on as before.
 void huge_pages_for_the_heap(char* argv[])
 {
-    const char* marker = std::getenv("VDB_ISOFIT_HUGETLB");
-    if (marker) return;  // re-executed already, or turned off
-    const char* tunables = std::getenv("GLIBC_TUNABLES");
-    if (tunables && std::strstr(tunables, "glibc.malloc.hugetlb")) return;
-    std::ifstream thp("/sys/kernel/mm/transparent_hugepage/enabled");
-    std::string mode;
-    std::getline(thp, mode);
-    if (mode.find("[madvise]") == std::string::npos) return;
-    const std::string value = tunables && *tunables ? std::string(tunables) + ":glibc.malloc.hugetlb=1"
-                                                    : std::string("glibc.malloc.hugetlb=1");
-    setenv("VDB_ISOFIT_HUGETLB", "1", 1);
-    setenv("GLIBC_TUNABLES", value.c_str(), 1);
+    const vdb_isofit_cli::HugePagesEnv env = vdb_isofit_cli::request_huge_pages();
+    if (!env.changed) return;
     execv("/proc/self/exe", argv);
-    // exec failed (no /proc): carry on with the environment as it was
-    if (tunables) setenv("GLIBC_TUNABLES", tunables, 1);
-    else unsetenv("GLIBC_TUNABLES");
+    vdb_isofit_cli::undo_huge_pages(env);
 }
 #endif
 
