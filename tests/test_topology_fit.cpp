@@ -8,6 +8,8 @@
 #include "vdb_isofit/base_map.h"
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/fit.h"
+#include "vdb_isofit/distance.h"
+#include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/volume.h"
 
 #include <catch2/catch.hpp>
@@ -191,12 +193,19 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
             // maximum above 1 voxel too: measured 1.04-2.5; at 3.7 it is the topology path's, 1.0378 -> less)
             CHECK(r.stats.pathReason.find("misses S^0") != std::string::npos);
             CHECK(r.stats.paperMaxErrorVoxels >= paper.stats.error.maxVoxels);
-            CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
             CHECK(miss <= r.stats.paperMaxErrorVoxels + 1e-9);
-            if (r.stats.levels < paper.stats.levels) {
-                // both missed, and the paper path on fewer levels came closer (fit.cpp; measured at 0.005:
-                // 1 level, 0.70 voxels, where the paper path ended at 1.00 with a failed projection and the
-                // topology path at 1.30)
+            // The paper path on one level fewer runs first; when it reaches S^0 within the topology path's
+            // triangle budget, the topology path does not run (measured at 0.005: 1 level, 0.70 voxels,
+            // where the paper path ended at 1.00 with a failed projection and the topology path at 1.30).
+            const bool topologyRan = r.stats.pathReason.find("the topology path not run") == std::string::npos;
+            CHECK(topologyRan == (r.stats.topologyMaxErrorVoxels >= 0.0));
+            if (!topologyRan) {
+                CHECK(r.stats.path == "paper");
+                CHECK(r.stats.levels < paper.stats.levels);
+                CHECK(miss <= 1.0);
+                CHECK(r.stats.projectionFailures == 0);
+            } else if (r.stats.levels < paper.stats.levels) {
+                // both missed, and the paper path on fewer levels came closer
                 CHECK(r.stats.path == "paper");
                 CHECK(r.stats.pathReason.find(": taken") != std::string::npos);
                 CHECK(miss <= std::min(r.stats.paperMaxErrorVoxels, r.stats.topologyMaxErrorVoxels) + 1e-9);
@@ -306,4 +315,52 @@ TEST_CASE("base map: every fine vertex over a base triangle that faces its way, 
             CHECK((q - c).length() <= 3.0 * o.maxErrorVoxels * h);
         }
     }
+}
+
+TEST_CASE("Auto: the paper path on one level fewer reaching S^0 within budget ends the search", "[topology_fit][fit]")
+{
+    // The open vessel (160 voxels) with the size rule loosened to 2 voxels across: 6 levels, and the
+    // coarsest fills the bowl (measured at voxel 1: max error 2.46 voxels, 83 failed projections); on 5
+    // levels the paper path reaches S^0 (0.11 voxels) with 69k triangles, under the topology path's budget
+    // (25% of MC's 320k), so the topology path, which costs ten to twenty paper fits, does not run.
+    int early = 0;
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = standard_shape(ShapeKind::Vessel, 160, h);
+        const Volume vol = make_volume(make_fog_grid(shape, h));
+        PyramidOptions po;
+        po.minVoxelsAcross = 2;
+        const Pyramid pyr = build_pyramid(vol.phi, po);
+        const std::vector<LevelField> fields = build_distance_fields(pyr.levels);
+        ExtractOptions paperOnly;
+        paperOnly.path = FitPath::Paper;
+        const FitResult paper = extract(vol, pyr, fields, paperOnly);
+        const FitResult r = extract(vol, pyr, fields, ExtractOptions{});
+        INFO("voxel " << h << ": " << pyr.stats.levels << " levels, paper max " << paper.stats.error.maxVoxels << ", "
+                      << paper.stats.projectionFailures << " failed; auto: " << r.stats.path << " " << r.stats.levels
+                      << " levels (" << r.stats.pathReason << ")");
+        const bool misses = std::max(paper.stats.error.maxVoxels, paper.stats.error.vertexMaxVoxels) > 1.0 ||
+                            paper.stats.projectionFailures > 0;
+        if (h == 1.0) CHECK(misses);
+        if (!misses) continue;
+        const bool topologyRan = r.stats.pathReason.find("the topology path not run") == std::string::npos;
+        CHECK(topologyRan == (r.stats.topologyMaxErrorVoxels >= 0.0));
+        if (topologyRan) continue;
+        ++early;
+        CHECK(r.stats.path == "paper");
+        CHECK(r.stats.levels == pyr.stats.levels - 1);
+        CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= 1.0);
+        CHECK(r.stats.projectionFailures == 0);
+        CHECK(double(r.stats.triangles) <= 0.25 * double(pyr.stats.topology[0].triangles));
+        // The same mesh as the paper path on a pyramid of one level fewer.
+        PyramidOptions fixed;
+        fixed.levels = pyr.stats.levels - 1;
+        const Pyramid fewer = build_pyramid(vol.phi, fixed);
+        const FitResult direct = extract(vol, fewer, build_distance_fields(fewer.levels), paperOnly);
+        CHECK(r.mesh.triangles == direct.mesh.triangles);
+        CHECK(r.mesh.points == direct.mesh.points);
+        const ValidationReport rep = validate(r.mesh, ValidateOptions{0.0, 180.0, false});
+        INFO(rep.message);
+        CHECK(rep.ok());
+    }
+    CHECK(early >= 1);
 }

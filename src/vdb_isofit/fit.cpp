@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdio>
 #include <iomanip>
+#include <optional>
 #include <sstream>
 #include <string>
 
@@ -755,6 +756,58 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             << " level(s) (max dilation changes the surface's topology)";
     else if (paper.stats.levels > 1)
         why << " (a coarse level filled a concavity the fit did not recover)";
+    auto reached = [&](const FitStats& s) {
+        return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
+    };
+    auto saturated = [&](const FitStats& s) { return auto_miss_voxels(s) >= o.distance.bandVoxels - 1e-6; };
+    // The paper path again on one level fewer (the coarsest dropped), whose coarse levels fill less. Only
+    // for an automatic level count (levels the caller chose are kept), and not for a miss at the distance
+    // band (the error is clipped there: scans whose noise no path follows) unless the output folds.
+    // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
+    // levels each, a concavity filled at level 1; two also kept a folded edge) reach S^0 on one level,
+    // 0.32-0.48 voxels off. A folded edge left by the repair counts as a miss too (the output is invalid):
+    // seeds 1266 and 1321 of 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology
+    // path. Not retried: failed projections alone within the bound (femur_fog: 1 vertex, 0.45 voxels; the
+    // retry on level 0 alone cost 2.5x the time for 2.7x the triangles). One level fewer only: each level
+    // dropped quadruples the base mesh, and level 0 alone from a deep pyramid is a decimated marching-cubes
+    // mesh (measured with a second try on level 0 alone: bunny_ls, armadillo and hand at 76-78% of MC's
+    // triangles instead of 20-25%, liver 2.6x the time).
+    // It runs before the topology path, which costs ten to twenty paper fits (vessel512: 50 s against 2.6 s),
+    // and ends the search when it reaches S^0 within the topology path's own triangle budget: then the
+    // topology path could give no output closer to S^0 by Auto's measure, only fewer triangles.
+    const int L = int(pyr.levels.size()) - 1;
+    std::optional<FitResult> fewerFit;
+    auto run_fewer = [&]() {
+        const Pyramid fewer = without_coarsest(pyr, std::to_string(L) + " kept: the fit on " + std::to_string(L + 1) +
+                                                        " missed S^0");
+        const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
+        say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (" + why.str() + ")");
+        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart);
+    };
+    auto retry_for = [&](const FitStats& s) {
+        return pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(s) &&
+               (!saturated(s) || s.foldedEdgesAfterRepair > 0);
+    };
+    if (retry_for(paper.stats)) {
+        run_fewer();
+        const FitStats& fs = fewerFit->stats;
+        const size_t mcTriangles = pyr.stats.topology.empty() ? 0 : pyr.stats.topology[0].triangles;
+        const double budget = o.topologyTrianglesOfMC * double(mcTriangles);
+        if (reached(fs) && fs.projectionFailures == 0 && mcTriangles > 0 && double(fs.triangles) <= budget) {
+            FitResult r = std::move(*fewerFit);
+            std::ostringstream s;
+            s << std::fixed << why.str() << "; the paper path on " << L << " level(s) reaches S^0: " << std::setprecision(2)
+              << auto_miss_voxels(r.stats) << " voxels, 0 failed projections, " << r.stats.triangles
+              << " triangles <= the topology path's budget " << std::setprecision(0) << budget
+              << " (" << std::setprecision(2) << o.topologyTrianglesOfMC << " x MC's " << mcTriangles
+              << "): taken, the topology path not run";
+            r.stats.pathReason = s.str();
+            r.stats.paperMaxErrorVoxels = paperMiss;
+            r.stats.secondsTotal = seconds_since(tStart) + r.stats.secondsRead + r.stats.secondsPrepare;
+            say(o.fit, "path: " + r.stats.path + " (" + r.stats.pathReason + ")");
+            return r;
+        }
+    }
     say(o.fit, "path: topology tried (" + why.str() + ")");
     FitResult topo = extract_topology(volume, pyr, fields, o, tStart);
     const double topoMiss = auto_miss_voxels(topo.stats);
@@ -766,32 +819,12 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     const bool topoCloser = closer(topo.stats, paper.stats);
     FitResult pick = topoCloser ? std::move(topo) : std::move(paper);
     why << (topoCloser ? ": topology path taken" : ": not closer, paper path kept");
-    // Both miss: the paper path again on one level fewer (the coarsest dropped), whose coarse levels fill
-    // less. Only for an automatic level count (levels the caller chose are kept).
-    // Measured on the soak (seeds 1..1000): the six volumes both paths left 1.3-2.1 voxels off S^0 (two
-    // levels each, a concavity filled at level 1; two also kept a folded edge) reach S^0 on one level,
-    // 0.32-0.48 voxels off.
-    // A folded edge left by the repair counts as a miss too (the output is invalid): seeds 1266 and 1321 of
-    // 1001..1500, 0.89 and 0.95 voxels off but 2 and 7 folded edges on the topology path. Not retried:
-    // failed projections alone within the bound (femur_fog: 1 vertex, 0.45 voxels; the retry on level 0
-    // alone cost 2.5x the time for 2.7x the triangles), and a miss at the distance band (the error is
-    // clipped there: scans whose noise no path follows) unless the pick folds (macaque, 3 voxels on every
-    // path: retried for its 63 folded edges, 4 after on 3 levels, for 2.1x the time).
-    auto reached = [&](const FitStats& s) {
-        return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
-    };
-    const bool saturated = auto_miss_voxels(pick.stats) >= o.distance.bandVoxels - 1e-6;
-    if (pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(pick.stats) &&
-        (!saturated || pick.stats.foldedEdgesAfterRepair > 0)) {
-        const int L = int(pyr.levels.size()) - 1;
-        // One level fewer only: each level dropped quadruples the base mesh, and level 0 alone from a deep
-        // pyramid is a decimated marching-cubes mesh (measured with a second try on level 0 alone: bunny_ls,
-        // armadillo and hand at 76-78% of MC's triangles instead of 20-25%, liver 2.6x the time).
-        const Pyramid fewer = without_coarsest(pyr, std::to_string(L) + " kept: the fit on " + std::to_string(L + 1) +
-                                                        " missed S^0");
-        const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
-        say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (both paths missed S^0)");
-        FitResult r = extract_paper(volume, fewer, fewerFields, o, tStart);
+    // Both missed: the retry's output is weighed against the pick (unless the pick saturates without
+    // folding, as above; macaque, 3 voxels on every path, is retried for its 63 folded edges, 4 after on 3
+    // levels, for 2.1x the time).
+    if (retry_for(pick.stats)) {
+        if (!fewerFit) run_fewer();  // the paper path saturated at the band, the topology path did not
+        FitResult& r = *fewerFit;
         const double miss = auto_miss_voxels(r.stats);
         why << "; the paper path on " << L << " level(s): " << std::setprecision(2) << miss << " voxels, "
             << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
