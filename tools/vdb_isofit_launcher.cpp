@@ -31,7 +31,7 @@ int main(int, char* argv[])
                                        dir + "/" VDB_ISOFIT_BIN_TO_LIBEXEC "/vdb_isofit-core"};
     const vdb_isofit_cli::HugePagesEnv env = vdb_isofit_cli::request_huge_pages();
     // Mark the environment either way, so that the CLI never re-executes itself for huge pages.
-    if (!env.changed) setenv("VDB_ISOFIT_HUGETLB", std::getenv("VDB_ISOFIT_HUGETLB") ? std::getenv("VDB_ISOFIT_HUGETLB") : "0", 1);
+    if (!env.changed) setenv("VDB_ISOFIT_HUGETLB", "0", /*overwrite=*/0);  // a value the user set stays
     int err = ENOENT;
     std::string tried;
     for (const std::string& path : candidates) {

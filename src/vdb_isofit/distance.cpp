@@ -180,8 +180,10 @@ openvdb::FloatGrid::Ptr foot_transfer_band(const LevelField& local, int dilation
             for (size_t n = r.begin(); n != r.end(); ++n) {
                 const BoolLeafT& m = *leaves[n];
                 const openvdb::Coord o = m.origin();
-                const BoolLeafT* here = prevAcc.probeConstLeaf(o);
-                if (here && here->getValueMask() == m.getValueMask()) continue;  // no voxel of layer k here
+                // This leaf's voxels of layer k: in layers[k], not in layers[k - 1].
+                BoolLeafT::NodeMaskType layer = m.getValueMask();
+                if (const BoolLeafT* here = prevAcc.probeConstLeaf(o)) layer -= here->getValueMask();
+                if (layer.isOff()) continue;
                 pb.fetch(prevAcc, o);
                 rb.fetch(refAcc, o);
                 // The earlier layers' feet around this leaf, -1 elsewhere, gathered once: a layer is a thin
@@ -197,9 +199,8 @@ openvdb::FloatGrid::Ptr foot_transfer_band(const LevelField& local, int dilation
                         }
                 LeafT* d = dist->tree().probeLeaf(o);
                 IntLeafT* rl = ref.probeLeaf(o);
-                for (auto it = m.cbeginValueOn(); it; ++it) {
+                for (auto it = layer.beginOn(); it; ++it) {
                     const openvdb::Index i = it.pos();
-                    if (here && here->isValueOn(i)) continue;  // an earlier layer's voxel
                     const int x = int(i >> 6) + 1, y = int((i >> 3) & 7) + 1, z = int(i & 7) + 1;
                     const openvdb::Vec3d p = m.offsetToGlobalCoord(i).asVec3d();
                     double best = std::numeric_limits<double>::infinity();
