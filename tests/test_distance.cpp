@@ -75,6 +75,62 @@ TEST_CASE("Sampler: local distance on a fog volume matches the analytic distance
     }
 }
 
+TEST_CASE("Sampler: local distance over a flat background finds the surface a fraction of a voxel away",
+          "[distance][field]")
+{
+    // A label-map step (a skull-stripped MRI's background, a CT label map): material -500, air +500 exactly,
+    // so every cell off the boundary is flat and the Newton walk has no gradient to follow. S^0 is the box's
+    // faces half a voxel outside its last voxels. Before the lattice search these points read the band.
+    for (const double h : {0.005, 1.0, 3.7}) {
+        CAPTURE(h);
+        const int N = 20;
+        auto phi = openvdb::FloatGrid::create(500.0f);
+        phi->setTransform(openvdb::math::Transform::createLinearTransform(h));
+        auto acc = phi->getAccessor();
+        for (int i = -8; i <= N + 8; ++i)
+            for (int j = -8; j <= N + 8; ++j)
+                for (int k = -8; k <= N + 8; ++k) {
+                    const bool in = i >= 0 && i <= N && j >= 0 && j <= N && k >= 0 && k <= N;
+                    acc.setValue(openvdb::Coord(i, j, k), in ? -500.0f : 500.0f);
+                }
+        LevelField field;
+        field.phi = phi;
+        field.voxelSize = h;
+        field.bandWidth = 3.0 * h;
+        const auto smp = field.sampler();
+        const double face = N + 0.5;  // index x of S^0 on the +x side
+        // (index x offset from the face, y, z): outside in flat cells, inside in flat cells, and one where the
+        // nearest point is an edge of the box (distance to the edge line)
+        struct Q { double x, y, z, truth; };
+        // Off the box's +x/+y edge S^0 is rounded: in the corner cell phi = 500 - 1000 (1 - u)(1 - v), zero on
+        // (1 - u)(1 - v) = 1/2 (u, v in [0, 1/2]), the faces beyond it. The query (1.3, 1.4) from the cell's
+        // corner: its distance to that curve, by dense sampling.
+        double e = std::sqrt(0.8 * 0.8 + 1.4 * 1.4);  // the +x face's nearest point (y = N)
+        for (int s = 0; s <= 100000; ++s) {
+            const double u = 0.5 * s / 100000.0, v = 1.0 - 0.5 / (1.0 - u);
+            e = std::min(e, std::hypot(1.3 - u, 1.4 - v));
+        }
+        for (const Q& q : {Q{0.8, 9.37, 10.21, 0.8}, Q{2.1, 11.6, 8.45, 2.1}, Q{1.35, 10.5, 10.5, 1.35},
+                           Q{-1.9, 9.81, 10.33, -1.9}, Q{-2.6, 7.2, 12.9, -2.6}, Q{0.8, N + 1.4, 10.0, e}}) {
+            CAPTURE(q.x, q.y, q.z);
+            const Vec3 p = phi->transform().indexToWorld(openvdb::Vec3d(face + q.x, q.y, q.z));
+            REQUIRE(smp.phiGradient(p).length() == 0.0);  // a flat cell: the walk alone finds nothing
+            CHECK(smp.distance(p) / h == Approx(q.truth).margin(0.01));
+            Vec3 foot;
+            REQUIRE(smp.surfaceFoot(p, 3.0 * h, foot));
+            CHECK(std::abs(smp.phi(foot)) < 1e-3 * h * smp.phiGradient(foot).length());  // on S^0: 1e-3 voxel
+            CHECK((foot - p).length() / h == Approx(std::abs(q.truth)).margin(0.01));
+            if (q.y < N) {  // off the box's edges: the gradient of d is the face normal
+                const Vec3 g = smp.distanceGradient(p);
+                CHECK(g.x() == Approx(1.0).margin(1e-6));
+            }
+        }
+        // farther than the walk's reach (band + 1 voxel): clamped to the band with the sign of phi
+        const Vec3 far = phi->transform().indexToWorld(openvdb::Vec3d(face + 4.6, 10.0, 10.0));
+        CHECK(smp.distance(far) == Approx(field.bandWidth));
+    }
+}
+
 #include "vdb_isofit/distance.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/pyramid.h"

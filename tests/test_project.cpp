@@ -232,6 +232,9 @@ TEST_CASE("a misleading distance gradient falls back to the opposite direction",
     CHECK(max_radius_error(m, 10.0) < 0.04);
     ProjectOptions strict;
     strict.tryOppositeDirection = false;
+    // and no nearest-point route either: the vertices are exactly its 2-voxel radius from the sphere, where
+    // the lattice search of the local distance (field.cpp) places some of them
+    strict.fallbackRadiusVoxels = 0.0;
     const ProjectStats st2 = project(copy, f, strict);
     CHECK(st2.failed == copy.vertexCount());
 }

@@ -180,12 +180,14 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
                       << " voxels, " << paper.stats.projectionFailures << " failed; auto: " << r.stats.path << " ("
                       << r.stats.pathReason << "), max error " << r.stats.error.maxVoxels << ", "
                       << r.stats.projectionFailures << " off S^0");
-        // the paper path misses S^0 over the slot at 0.005 and 3.7 (measured: 2 levels, max 1.02-1.13 voxels);
-        // at 1 (a level set), since the fold repair's wider candidates (unfold.h), it meets the bound: 1.000
-        // voxel, a face sample on a box edge exactly 1 voxel from S^0, and Auto keeps it
+        // The paper path's maximum is 1.000 voxel at all three sizes: a face sample on a box edge exactly 1
+        // voxel from S^0 (the bound). Whether it misses is decided by a projection or two near the slot:
+        // measured since the local distance's lattice search (field.cpp), 1 failed at 0.005 and none at 1 and
+        // 3.7; before it, with the walk blind on the fog's flat inside, the paper path missed at 0.005 and
+        // 3.7 (max 1.02-1.13 voxels). Both branches below are checked; the fallback must run at least once.
         CHECK(paper.stats.levels > 1);
+        CHECK(paper.stats.error.maxVoxels <= 1.0 + 1e-6);
         const bool misses = paper.stats.error.maxVoxels > 1.0 || paper.stats.projectionFailures > 0;
-        if (h != 1.0) CHECK(misses);
         fallbacks += misses;
         const double miss = std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels);
         if (misses) {
@@ -228,7 +230,7 @@ TEST_CASE("topology path: auto tries it where a coarse level fills a narrow deep
         CHECK(topo.euler == 2);
         CHECK(r.stats.error.maxVoxels <= 3.0);
     }
-    CHECK(fallbacks >= 2);
+    CHECK(fallbacks >= 1);
 }
 
 TEST_CASE("topology path: auto keeps the paper path where it reaches S^0", "[topology_fit]")

@@ -15,6 +15,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <vector>
 
 namespace vdb_isofit {
 
@@ -87,6 +89,105 @@ inline float trilinear(const AccT& acc, LevelField::Sampler::LeafCache& cache, c
         *gradIndex = openvdb::Vec3d(gx, gy, gz);
     }
     return value;
+}
+
+/// Nearest point of {phi = 0} near `world` where the Newton walk has no gradient to follow: the nearest sign
+/// change on the voxel edges of cubes of growing half-width around the point (on an edge the trilinear phi is
+/// linear, so the interpolated crossing lies exactly on S^l), then improved by pulling the point's projection
+/// onto the crossing's tangent plane back onto S^l (kept only when nearer). Exact for the lattice search: a
+/// cube is grown until the best crossing is nearer than the cube's faces. true and `foot` when a crossing lies
+/// within maxWalk. Cost: 8, 64, 512 ... voxel reads (the cubes' half-widths 1, 2, 4, ... voxels).
+bool lattice_foot(const LevelField::Sampler& smp, const Vec3& world, double maxWalk, Vec3& foot)
+{
+    const openvdb::math::MapBase& map = smp.phiMap();
+    const openvdb::Vec3d p = map.applyInverseMap(world);
+    const openvdb::Coord c0(int(std::floor(p[0])), int(std::floor(p[1])), int(std::floor(p[2])));
+    const double h = smp.field().voxelSize;
+    const int maxHalf = int(std::ceil(maxWalk / h)) + 1;
+    double best2 = std::numeric_limits<double>::infinity();
+    Vec3 bestWorld;
+    for (int half = 1;; half *= 2) {
+        const int r = std::min(half, maxHalf);
+        const openvdb::Coord lo = c0.offsetBy(1 - r), hi = c0.offsetBy(r);
+        const int nx = hi.x() - lo.x() + 1, ny = hi.y() - lo.y() + 1, nz = hi.z() - lo.z() + 1;
+        std::vector<float> v(size_t(nx) * ny * nz);
+        openvdb::Coord ijk;
+        for (int i = 0; i < nx; ++i)
+            for (int j = 0; j < ny; ++j)
+                for (int k = 0; k < nz; ++k)
+                    v[(size_t(i) * ny + j) * nz + k] = smp.phiVoxel(lo.offsetBy(i, j, k));
+        auto at = [&](int i, int j, int k) { return v[(size_t(i) * ny + j) * nz + k]; };
+        auto consider = [&](int i, int j, int k, int axis, float a, float b) {
+            if ((a < 0.0f) == (b < 0.0f)) return;
+            const double t = double(a) / (double(a) - double(b));
+            openvdb::Vec3d q(lo.x() + i, lo.y() + j, lo.z() + k);
+            q[axis] += t;
+            const Vec3 w = map.applyMap(q);
+            const double d2 = (w - world).lengthSqr();
+            if (d2 < best2) {
+                best2 = d2;
+                bestWorld = w;
+            }
+        };
+        for (int i = 0; i < nx; ++i)
+            for (int j = 0; j < ny; ++j)
+                for (int k = 0; k < nz; ++k) {
+                    const float a = at(i, j, k);
+                    if (i + 1 < nx) consider(i, j, k, 0, a, at(i + 1, j, k));
+                    if (j + 1 < ny) consider(i, j, k, 1, a, at(i, j + 1, k));
+                    if (k + 1 < nz) consider(i, j, k, 2, a, at(i, j, k + 1));
+                }
+        // every crossing outside the cube is farther than the cube's nearest face
+        double inner = std::numeric_limits<double>::infinity();
+        for (int a = 0; a < 3; ++a) inner = std::min({inner, p[a] - lo[a], hi[a] - p[a]});
+        if (std::sqrt(best2) <= inner * h || r == maxHalf) break;
+    }
+    if (!(std::sqrt(best2) <= maxWalk)) return false;
+    foot = bestWorld;
+    // The nearest point of S^l is usually not on an edge: descend |world - x| over S^l from the crossing,
+    // each step the tangential part of (world - x) (at most a voxel), pulled back onto S^l by Newton steps
+    // (one step is exact where S^l is a plane; a rounded box edge takes a few). Kept while it gets nearer.
+    double bestDist = std::sqrt(best2);
+    Vec3 x = bestWorld, prevT(0.0);
+    double scale = 1.0;  // halved when a step overshoots (the tangential direction reverses) or gets no nearer
+    for (int it = 0; it < 16 && scale > 1e-3; ++it) {
+        const Vec3 g = smp.phiGradient(x);
+        const double gl = g.length();
+        if (!(gl > 0.0)) break;
+        const Vec3 n = g / gl, r = world - x;
+        Vec3 t = r - n * r.dot(n);
+        if (t.length() < 1e-4 * h) break;
+        if (t.dot(prevT) < 0.0) scale *= 0.5;
+        t *= scale;
+        const double tl = t.length();
+        if (tl > h) t *= h / tl;
+        Vec3 y = x + t;
+        bool on = false;
+        for (int k = 0; k < 8; ++k) {
+            Vec3 gy;
+            const double f = smp.phiAndGradient(y, gy);
+            const double g2 = gy.lengthSqr();
+            if (!(g2 > 0.0)) break;
+            if (std::abs(f) < 1e-4 * h * std::sqrt(g2)) {
+                on = true;
+                break;
+            }
+            Vec3 step = gy * (-f / g2);
+            const double len = step.length();
+            if (len > h) step *= h / len;
+            y += step;
+        }
+        const double d = (y - world).length();
+        if (on && d < bestDist) {
+            x = y;
+            bestDist = d;
+            prevT = t;
+        } else {
+            scale *= 0.5;
+        }
+    }
+    foot = x;
+    return true;
 }
 
 /// Local signed distance to {phi = 0} near world (see the file comment); foot receives the surface foot,
@@ -162,7 +263,30 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     }
     foot = q;
     const double walked = (q - world).length();
-    if (reached) *reached = converged && walked <= maxWalk;
+    if (converged && walked <= std::min(h, maxWalk)) {
+        if (reached) *reached = true;
+        return sign * walked;
+    }
+    // The walk found no surface, or one farther than a voxel: the field is flat (the exact background of a
+    // skull-stripped MRI or a label map: every sample equal, no gradient to follow), or the walk was caught in
+    // a local extremum of noise, or followed a noisy gradient past a nearer sheet. The surface may still be a
+    // fraction of a voxel away (measured on the MRI brain: face samples of a fit lying on S^0 read 3 voxels,
+    // the band, over 4.5% of the area, while the nearest crossing was 0.25-0.5 voxel away; inside the tissue,
+    // walks that ended 3+ voxels away next to a crossing 1-2 voxels away). The lattice search finds the nearest
+    // crossing on voxel edges; both are points of S^l, so the nearer one is kept.
+    const bool walkOk = converged && walked <= maxWalk;
+    Vec3 latticeFoot;
+    if (lattice_foot(smp, world, walkOk ? walked : maxWalk, latticeFoot) &&
+        (!walkOk || (latticeFoot - world).length() < walked)) {
+        foot = latticeFoot;
+        if (reached) *reached = true;
+        return sign * (latticeFoot - world).length();
+    }
+    if (walkOk) {
+        if (reached) *reached = true;
+        return sign * walked;
+    }
+    if (reached) *reached = false;
     if (converged) return sign * walked;
     // No surface within reach (or a flat field): report "at least this far" along the last gradient.
     const Vec3 g = smp.phiGradient(q);

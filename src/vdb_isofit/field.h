@@ -51,6 +51,10 @@ struct LevelField
         bool surfaceFoot(const Vec3& world, double maxWalk, Vec3& foot) const;
 
         const LevelField& field() const { return *mField; }
+        /// phi^l's value at voxel ijk (index space of level l).
+        float phiVoxel(const openvdb::Coord& ijk) const { return mPhiAcc.getValue(ijk); }
+        /// phi^l's index-to-world map.
+        const openvdb::math::MapBase& phiMap() const { return *mPhiMap; }
 
         /// The last leaf a stencil came from (origin and voxel buffer), per grid: most consecutive samples
         /// fall in the same 8^3 leaf, and reading its buffer directly skips the accessor's per-voxel lookups.
