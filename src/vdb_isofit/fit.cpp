@@ -821,8 +821,10 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     why << (topoCloser ? ": topology path taken" : ": not closer, paper path kept");
     // Both missed: the retry's output is weighed against the pick (unless the pick saturates without
     // folding, as above; macaque, 3 voxels on every path, is retried for its 63 folded edges, 4 after on 3
-    // levels, for 2.1x the time).
-    if (retry_for(pick.stats)) {
+    // levels, for 2.1x the time). A retry that already ran (before the topology path, beyond its triangle
+    // budget) is weighed even when the pick reached S^0: it costs nothing more, and on the CT skull it is
+    // the closer one (0.35 voxels against the topology path's 0.98, both without folds).
+    if (retry_for(pick.stats) || fewerFit) {
         if (!fewerFit) run_fewer();  // the paper path saturated at the band, the topology path did not
         FitResult& r = *fewerFit;
         const double miss = auto_miss_voxels(r.stats);
