@@ -42,28 +42,43 @@ void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std
 
 /// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
 /// vertices end on S^l (except the failures, which are counted).
-ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
+/// The projection of vertices that already lie on (or next to) S^l: the search along the normal is held to
+/// FitOptions::onSurfaceSearchVoxels (see there why).
+ProjectOptions on_surface_projection(const FitOptions& o)
+{
+    ProjectOptions p = o.projection;
+    p.maxDistanceVoxels = std::min(p.maxDistanceVoxels, o.onSurfaceSearchVoxels);
+    return p;
+}
+
+/// `onLevel`: the mesh's vertices were projected onto S^l before (refine() projects its new vertices; for a
+/// single-level run the base mesh lies on S^0), so every projection here searches the short distance;
+/// otherwise (the first fit at a level, from the coarser level's surface) the first projection searches the
+/// full bound. Projections after a relaxation step always search the short distance (the vertex was on S^l).
+ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls,
+                        bool onLevel)
 {
     const Mesh& mesh = h.mesh();
     const Adjacency adj = Adjacency::build(mesh);
+    const ProjectOptions near = on_surface_projection(o);
     std::vector<Vec3> before;
     if (o.undoFlips && f.level == 0) before = h.points();
-    ProjectStats first = project(mesh, adj, f, h.points(), o.projection);
+    std::vector<int> failed;
+    ProjectStats first = project(mesh, adj, f, h.points(), onLevel ? near : o.projection);
     if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
-    std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
         before = h.points();
         relax(mesh, adj, h.points(), o.relaxation);
-        last = project(mesh, adj, f, h.points(), o.projection, nullptr, &failed);
+        last = project(mesh, adj, f, h.points(), near, nullptr, &failed);
         // A vertex that relaxation moved to where projection finds no sheet (a tight fold, a sub-voxel
         // feature) goes back to where it was, on S^l: relaxation must not cost accuracy.
         for (int v : failed) h.points()[v] = before[v];
         if (!failed.empty()) { // count what is really left off S^l after the restore
             const std::vector<int> again = failed;
-            const ProjectStats re = project(mesh, adj, f, h.points(), o.projection, &again);
+            const ProjectStats re = project(mesh, adj, f, h.points(), near, &again);
             last.failed = re.failed;
         }
         if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
@@ -99,7 +114,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
     for (int r = 0; r < rounds; ++r) {
         before = h.points();
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
-        const ProjectStats p = project(mesh, adj, f, h.points(), o.projection, &subset, &failed);
+        const ProjectStats p = project(mesh, adj, f, h.points(), on_surface_projection(o), &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
         if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ls.projectionFailures = p.failed;
@@ -149,6 +164,7 @@ void check_options(const FitOptions& o)
     if (!(o.minEdgeVoxels >= 0.0)) throw OptionError("minimum edge must be >= 0 voxels");
     if (!(o.uniformMinEdgeVoxels > 0.0)) throw OptionError("uniform-step minimum edge must be > 0 voxels");
     if (o.maxTriangles < 1) throw OptionError("maximum triangle count must be >= 1");
+    if (!(o.onSurfaceSearchVoxels > 0.0)) throw OptionError("on-surface search bound must be > 0 voxels");
     check_options(o.projection);
     if (!(o.relaxation.damping > 0.0 && o.relaxation.damping <= 1.0))
         throw OptionError("relaxation damping must be in (0, 1], got " + std::to_string(o.relaxation.damping));
@@ -191,7 +207,9 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.level = l;
         ls.voxelSize = f.voxelSize;
         ls.trianglesIn = h.mesh().triangleCount();
-        fit_rounds(h, f, o.roundsPerLevel, o, ls);
+        // The first fit at a level starts from the coarser level's surface, except in a single-level run,
+        // whose base mesh was made on S^0 (pulled onto it by the base improvement).
+        fit_rounds(h, f, o.roundsPerLevel, o, ls, L == 0);
 
         if (l == 0) {
             // Uniform steps the coarse levels did not supply (e.g. a two-level pyramid of a thin object):
@@ -213,7 +231,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
                 ls.level = 0;
                 ls.voxelSize = f.voxelSize;
                 ls.trianglesIn = h.mesh().triangleCount();
-                fit_rounds(h, f, o.roundsAfterRefine, o, ls);
+                fit_rounds(h, f, o.roundsAfterRefine, o, ls, true);
             }
         }
         const bool uniform = l >= 1 && o.uniformCoarseLevels;
@@ -326,7 +344,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     fin.level = 0;
     fin.voxelSize = f0.voxelSize;
     fin.trianglesIn = h.mesh().triangleCount();
-    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin);
+    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin, true);
     if (o.unfold.maxPasses > 0) {
         const UnfoldStats us = unfold(h.mesh(), h.points(), f0, o.unfold);
         stats.foldedEdgesBeforeRepair = us.foldedBefore;
