@@ -10,6 +10,7 @@
 #include <tbb/parallel_sort.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <string>
 #include <tuple>
@@ -47,9 +48,11 @@ void move_reads(const MeshEditor& ed, int v, std::vector<int>& out)
 /// neighbour across one of its edges; kMoveFarFromSurface when, with maxErr > 0, a face sample of v's fan
 /// would lie farther than maxErr (world units) from {phi = 0}; else kMoveOk. Reads only the positions of
 /// move_reads(v). Thread-safe given its own puller.
+/// `across[t][k]`: the triangle across edge (tri[k], tri[k+1]) of triangle t, -1 when the edge has no twin
+/// (the smoothing pass builds it once: moves change no connectivity).
 template<typename Pos>
-signed char move_verdict(const MeshEditor& ed, int v, const Vec3& to, const Pos& pos, const IsoPuller& puller,
-                         double minArea, double cosTurn, double maxErr)
+signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int, 3>>& across, int v, const Vec3& to,
+                         const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double maxErr)
 {
     const Vec3& from = pos(v);
     auto at = [&](int w, bool moved) -> const Vec3& { return w == v ? (moved ? to : from) : pos(w); };
@@ -62,10 +65,9 @@ signed char move_verdict(const MeshEditor& ed, int v, const Vec3& to, const Pos&
         const Vec3 o = normal(t, false), n = normal(t, true);
         const double nl = n.length(), ol = o.length();
         if (0.5 * nl < minArea || n.dot(o) < cosTurn * nl * ol) return kMoveFolds;
-        const Tri& tri = ed.tris[t];
         for (int k = 0; k < 3; ++k) {
-            int t0, t1;
-            if (!ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) return kMoveFolds;
+            const int t1 = across[t][k];
+            if (t1 < 0) return kMoveFolds;
             const Vec3 m = normal(t1, true);
             if (n.dot(m) < -0.9 * nl * m.length()) return kMoveFolds;
         }
@@ -314,6 +316,18 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
             // earlier w that v's check reads was rejected. The serial pass below re-checks only those
             // vertices (the relation "reads the position of" is symmetric: see move_verdict), so the
             // result is the serial one for any thread count.
+            // the triangle across each edge, for the verdicts (edge lookups were most of their cost)
+            std::vector<std::array<int, 3>> across(ed.tris.size(), std::array<int, 3>{-1, -1, -1});
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, ed.tris.size(), 2048), [&](const tbb::blocked_range<size_t>& r) {
+                for (size_t t = r.begin(); t != r.end(); ++t) {
+                    if (!ed.triAlive[t]) continue;
+                    const Tri& tri = ed.tris[t];
+                    for (int k = 0; k < 3; ++k) {
+                        int t0, t1;
+                        if (ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) across[t][k] = t1;
+                    }
+                }
+            });
             std::vector<signed char> verdict(nv, kMoveOk);
             std::vector<char> recheck(nv, opt.parallelChecks ? 0 : 1);
             if (opt.parallelChecks) {
@@ -322,7 +336,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     for (size_t v = r.begin(); v != r.end(); ++v) {
                         if (!movable(v)) continue;
                         const int vi = int(v);
-                        verdict[v] = move_verdict(ed, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
+                        verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
                                                   pl, minArea, cosTurn, maxErr);
                     }
                 });
@@ -331,7 +345,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
             for (size_t v = 0; v < nv; ++v) {
                 if (!movable(v)) continue;
                 const int vi = int(v);
-                const int r = recheck[v] ? move_verdict(ed, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
+                const int r = recheck[v] ? move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
                                                         puller, minArea, cosTurn, maxErr)
                                          : verdict[v];
                 if (r == kMoveOk) {
