@@ -364,7 +364,7 @@ LevelField build_distance_field(openvdb::FloatGrid::ConstPtr phi, int level, con
             const LevelField::Sampler smp(local);
             const auto& xf = local.phi->transform();
             for (auto it = leaf.beginValueOn(); it; ++it)
-                it.setValue(float(smp.distance(xf.indexToWorld(it.getCoord()))));
+                it.setValue(float(smp.walkDistance(xf.indexToWorld(it.getCoord()))));
         });
     }
     finish_band(*dist, *phi, band);

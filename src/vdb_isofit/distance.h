@@ -5,12 +5,15 @@
 ///
 /// Three methods (DistanceOptions::method), all giving the same LevelField interface (field.h):
 /// - Local (default): no grid is built; LevelField::Sampler computes d^l on demand at the query point by
-///   damped Newton steps along grad phi^l to the surface foot (field.cpp). Cost: nothing up front, a few
-///   trilinear samples per query, only where the mesh is. Chosen by measurement (see README "Distance
+///   damped Newton steps along grad phi^l to the surface foot (field.cpp), and where the walk finds no
+///   surface (a flat background or label region) or ends beyond a voxel, by the nearest crossing on the voxel
+///   edges around the point, refined over S^l. Cost: nothing up front, a few trilinear samples per query
+///   near S^l (up to a few hundred voxel reads where the search runs), only where the mesh is. Chosen by measurement (see README "Distance
 ///   fields", tools/vdb_isofit_measure.cpp): within the band the fit uses it is the most accurate of the
 ///   three on curved test surfaces and removes the up-front cost that dominated the pipeline.
-/// - NewtonBand: the same local estimate evaluated once at every voxel of the band and stored as a grid
-///   (then sampled trilinearly); cost O(band voxels), parallel.
+/// - NewtonBand: the Newton walk alone (LevelField::Sampler::walkDistance: no lattice search, so +-band where
+///   the field is flat) evaluated once at every voxel of the band and stored as a grid (then sampled
+///   trilinearly); cost O(band voxels), parallel.
 /// - FootTransfer: the NewtonBand estimate on the crossing voxels only (those with a face neighbour on the
 ///   other side, within a voxel of S^l), each keeping its surface foot and the unit normal there; then,
 ///   layer by layer outward (Chebyshev distance 1, 2, ... to the crossing voxels), every band voxel takes

@@ -110,7 +110,14 @@ bool lattice_foot(const LevelField::Sampler& smp, const Vec3& world, double maxW
         const int r = std::min(half, maxHalf);
         const openvdb::Coord lo = c0.offsetBy(1 - r), hi = c0.offsetBy(r);
         const int nx = hi.x() - lo.x() + 1, ny = hi.y() - lo.y() + 1, nz = hi.z() - lo.z() + 1;
-        std::vector<float> v(size_t(nx) * ny * nz);
+        // no allocation for cubes up to 16^3 (maxHalf is the walk's reach: band + 1 voxel, 5 by default)
+        float stackBuf[16 * 16 * 16];
+        std::vector<float> heapBuf;
+        float* v = stackBuf;
+        if (size_t(nx) * ny * nz > sizeof(stackBuf) / sizeof(float)) {
+            heapBuf.resize(size_t(nx) * ny * nz);
+            v = heapBuf.data();
+        }
         openvdb::Coord ijk;
         for (int i = 0; i < nx; ++i)
             for (int j = 0; j < ny; ++j)
@@ -191,9 +198,11 @@ bool lattice_foot(const LevelField::Sampler& smp, const Vec3& world, double maxW
 }
 
 /// Local signed distance to {phi = 0} near world (see the file comment); foot receives the surface foot,
-/// `reached` (optional) whether the walk reached {phi = 0} within maxWalk (world units).
+/// `reached` (optional) whether the walk reached {phi = 0} within maxWalk (world units). A walk that converges
+/// within a voxel is taken as it is; beyond, or when it fails, the lattice search looks for a nearer crossing
+/// (latticeSearch false: the walk alone, as walkDistance()).
 double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& foot, double maxWalk,
-                      bool* reached = nullptr)
+                      bool* reached = nullptr, bool latticeSearch = true)
 {
     const LevelField& field = smp.field();
     const double h = field.voxelSize;
@@ -263,7 +272,7 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     }
     foot = q;
     const double walked = (q - world).length();
-    if (converged && walked <= std::min(h, maxWalk)) {
+    if (converged && walked <= (latticeSearch ? std::min(h, maxWalk) : maxWalk)) {
         if (reached) *reached = true;
         return sign * walked;
     }
@@ -276,7 +285,7 @@ double local_distance(const LevelField::Sampler& smp, const Vec3& world, Vec3& f
     // crossing on voxel edges; both are points of S^l, so the nearer one is kept.
     const bool walkOk = converged && walked <= maxWalk;
     Vec3 latticeFoot;
-    if (lattice_foot(smp, world, walkOk ? walked : maxWalk, latticeFoot) &&
+    if (latticeSearch && lattice_foot(smp, world, walkOk ? walked : maxWalk, latticeFoot) &&
         (!walkOk || (latticeFoot - world).length() < walked)) {
         foot = latticeFoot;
         if (reached) *reached = true;
@@ -343,6 +352,15 @@ float LevelField::Sampler::phiAndGradient(const Vec3& world, Vec3& gradient) con
     // Chain rule: d phi / d world = J^-T (d phi / d index), J the index-to-world Jacobian.
     gradient = mPhiMap->applyIJT(g, p);
     return value;
+}
+
+double LevelField::Sampler::walkDistance(const Vec3& world) const
+{
+    const double band = mField->bandWidth;
+    Vec3 foot;
+    const double walk = default_walk(*mField);
+    const double d = local_distance(*this, world, foot, walk, nullptr, false);
+    return band > 0 ? std::clamp(d, -band, band) : d;
 }
 
 double LevelField::Sampler::distance(const Vec3& world) const

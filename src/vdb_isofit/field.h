@@ -42,6 +42,11 @@ struct LevelField
         float phiAndGradient(const Vec3& world, Vec3& gradient) const;
         /// Signed distance d^l (world units, positive outside); clamped to +-bandWidth outside the band.
         double distance(const Vec3& world) const;
+        /// The local estimate of d^l by the Newton walk alone, without distance()'s lattice search (so +-band
+        /// where the field is flat). For filling a band grid (DistanceMethod::NewtonBand, as it always was):
+        /// the search around every band voxel cost 12-15x the walk (tools/vdb_isofit_measure 256: 0.49 ->
+        /// 6.1-7.4 s on the dense vessel); DistanceMethod::FootTransfer is the grid that is right there.
+        double walkDistance(const Vec3& world) const;
         /// Gradient of d^l (unit length where defined; zero vector where it vanishes).
         Vec3 distanceGradient(const Vec3& world) const;
         /// Nearest point of S^l by the local distance's walk (damped Newton steps along grad phi^l, each at
