@@ -93,10 +93,10 @@ inline float trilinear(const AccT& acc, LevelField::Sampler::LeafCache& cache, c
 
 /// Nearest point of {phi = 0} near `world` where the Newton walk has no gradient to follow: the nearest sign
 /// change on the voxel edges of cubes of growing half-width around the point (on an edge the trilinear phi is
-/// linear, so the interpolated crossing lies exactly on S^l), then improved by pulling the point's projection
-/// onto the crossing's tangent plane back onto S^l (kept only when nearer). Exact for the lattice search: a
-/// cube is grown until the best crossing is nearer than the cube's faces. true and `foot` when a crossing lies
-/// within maxWalk. Cost: 8, 64, 512 ... voxel reads (the cubes' half-widths 1, 2, 4, ... voxels).
+/// linear, so the interpolated crossing lies exactly on S^l), then improved by a damped descent of the distance
+/// to `world` over S^l (kept only while it gets nearer). Exact for the lattice search: a cube is grown until the
+/// best crossing is nearer than the cube's faces. true and `foot` when a crossing lies within maxWalk. Cost:
+/// 8, 64, 512 ... voxel reads (the cubes' half-widths 1, 2, 4, ... voxels), then a few stencil fetches.
 bool lattice_foot(const LevelField::Sampler& smp, const Vec3& world, double maxWalk, Vec3& foot)
 {
     const openvdb::math::MapBase& map = smp.phiMap();
@@ -118,7 +118,6 @@ bool lattice_foot(const LevelField::Sampler& smp, const Vec3& world, double maxW
             heapBuf.resize(size_t(nx) * ny * nz);
             v = heapBuf.data();
         }
-        openvdb::Coord ijk;
         for (int i = 0; i < nx; ++i)
             for (int j = 0; j < ny; ++j)
                 for (int k = 0; k < nz; ++k)

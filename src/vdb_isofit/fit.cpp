@@ -40,8 +40,6 @@ void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std
     undo_flips(mesh, points, before, &against);
 }
 
-/// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
-/// vertices end on S^l (except the failures, which are counted).
 /// The projection of vertices that already lie on (or next to) S^l: the search along the normal is held to
 /// FitOptions::onSurfaceSearchVoxels (see there why).
 ProjectOptions on_surface_projection(const FitOptions& o)
@@ -51,6 +49,8 @@ ProjectOptions on_surface_projection(const FitOptions& o)
     return p;
 }
 
+/// One projection, then `rounds` of (relax, project). The last step is always a projection, so the
+/// vertices end on S^l (except the failures, which are counted).
 /// `onLevel`: the mesh's vertices were projected onto S^l before (refine() projects its new vertices; for a
 /// single-level run the base mesh lies on S^0), so every projection here searches the short distance;
 /// otherwise (the first fit at a level, from the coarser level's surface) the first projection searches the

@@ -76,10 +76,10 @@ struct FitOptions
     /// Vertices that already lie on S^l (after a relaxation step, or again after a refinement at the same
     /// level, or a single-level run's base mesh) search only this far along the normal, voxels of level l,
     /// > 0 (capped by projection.maxDistanceVoxels); a vertex it leaves unplaced after a relaxation step goes
-    /// back to where it was. The full bound is for the first fit at a level, which
-    /// starts from the coarser level's surface. A long search from a vertex next to S^l can cross a narrow
-    /// gap to the other wall: measured on the MRI brain (one level), triangles across sulci 1.5-2 voxels
-    /// inside the tissue over 0.17% of the area with the full 4 voxels, 0.014% with 1.5.
+    /// back to where it was. The full bound is for the first fit at a level, which starts from the coarser
+    /// level's surface. A long search from a vertex next to S^l can cross a narrow gap to the other wall:
+    /// measured on the MRI brain (one level), triangles across sulci 1.5-2 voxels inside the tissue over
+    /// 0.17% of the area with the full 4 voxels, 0.005% with 1.5 (max 2.04 -> 1.07 voxels).
     double onSurfaceSearchVoxels = 1.5;
     RelaxOptions relaxation;      ///< see relax.h
     /// Fold repair after the final projection (unfold.h; maxPasses 0 = off). Measured on the soak's 1000
