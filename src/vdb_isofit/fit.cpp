@@ -63,12 +63,12 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     const ProjectOptions near = on_surface_projection(o);
     std::vector<Vec3> before;
     if (o.undoFlips && f.level == 0) before = h.points();
-    std::vector<int> failed;
     ProjectStats first = project(mesh, adj, f, h.points(), onLevel ? near : o.projection);
     if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
+    std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
         before = h.points();
         relax(mesh, adj, h.points(), o.relaxation);

@@ -49,7 +49,7 @@ void move_reads(const MeshEditor& ed, int v, std::vector<int>& out)
 /// would lie farther than maxErr (world units) from {phi = 0}; else kMoveOk. Reads only the positions of
 /// move_reads(v). Thread-safe given its own puller.
 /// `across[t][k]`: the triangle across edge (tri[k], tri[k+1]) of triangle t, -1 when the edge has no twin
-/// (the smoothing pass builds it once: moves change no connectivity).
+/// (built once per round before smoothing: moves change no connectivity).
 template<typename Pos>
 signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int, 3>>& across, int v, const Vec3& to,
                          const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double maxErr)
@@ -283,7 +283,23 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
         }
         // tangential smoothing (area-weighted centroid of the incident triangles' centroids, tangential
         // part only), Jacobi-style into a buffer, then pull back onto the iso-surface; moves that fold or
-        // degenerate a triangle are undone vertex by vertex in index order (deterministic).
+        // degenerate a triangle are undone vertex by vertex in index order (deterministic). The verdicts read
+        // the triangle across each edge from a table (edge lookups were most of their cost), built once per
+        // round: smoothing moves change no connectivity.
+        std::vector<std::array<int, 3>> across;
+        if (opt.smoothingIterations > 0) {
+            across.assign(ed.tris.size(), std::array<int, 3>{-1, -1, -1});
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, ed.tris.size(), 2048), [&](const tbb::blocked_range<size_t>& r) {
+                for (size_t t = r.begin(); t != r.end(); ++t) {
+                    if (!ed.triAlive[t]) continue;
+                    const Tri& tri = ed.tris[t];
+                    for (int k = 0; k < 3; ++k) {
+                        int t0, t1;
+                        if (ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) across[t][k] = t1;
+                    }
+                }
+            });
+        }
         for (int it = 0; it < opt.smoothingIterations; ++it) {
             const size_t nv = ed.points.size();
             const std::vector<Vec3> old(ed.points);
@@ -316,18 +332,6 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
             // earlier w that v's check reads was rejected. The serial pass below re-checks only those
             // vertices (the relation "reads the position of" is symmetric: see move_verdict), so the
             // result is the serial one for any thread count.
-            // the triangle across each edge, for the verdicts (edge lookups were most of their cost)
-            std::vector<std::array<int, 3>> across(ed.tris.size(), std::array<int, 3>{-1, -1, -1});
-            tbb::parallel_for(tbb::blocked_range<size_t>(0, ed.tris.size(), 2048), [&](const tbb::blocked_range<size_t>& r) {
-                for (size_t t = r.begin(); t != r.end(); ++t) {
-                    if (!ed.triAlive[t]) continue;
-                    const Tri& tri = ed.tris[t];
-                    for (int k = 0; k < 3; ++k) {
-                        int t0, t1;
-                        if (ed.edgeTriangles(tri[k], tri[(k + 1) % 3], t0, t1)) across[t][k] = t1;
-                    }
-                }
-            });
             std::vector<signed char> verdict(nv, kMoveOk);
             std::vector<char> recheck(nv, opt.parallelChecks ? 0 : 1);
             if (opt.parallelChecks) {
