@@ -20,6 +20,7 @@
 // Exit status 0; 2 usage; 1 other errors.
 #include "cli_args.h"
 
+#include "vdb_isofit/bvh.h"
 #include "vdb_isofit/mesh.h"
 #include "vdb_isofit/mesh_io.h"
 
@@ -40,33 +41,12 @@
 
 using vdb_isofit::Mesh;
 using vdb_isofit::Vec3;
+using vdb_isofit::TriangleBvh;
+using vdb_isofit::closest_on_triangle;
 
 namespace {
 
-// ---------------------------------------------------------------- exact point-triangle distance
-/// Closest point on triangle abc to p (Ericson, Real-Time Collision Detection, 5.1.5): exact, by regions.
-Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c)
-{
-    const Vec3 ab = b - a, ac = c - a, ap = p - a;
-    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-    if (d1 <= 0 && d2 <= 0) return a;
-    const Vec3 bp = p - b;
-    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-    if (d3 >= 0 && d4 <= d3) return b;
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
-    const Vec3 cp = p - c;
-    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-    if (d6 >= 0 && d5 <= d6) return c;
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    const double denom = 1.0 / (va + vb + vc);
-    return a + ab * (vb * denom) + ac * (vc * denom);
-}
-
-// ---------------------------------------------------------------- BVH over triangles
+/// Axis-aligned bounding box (the reference's diagonal).
 struct Box
 {
     Vec3 lo{std::numeric_limits<double>::max()}, hi{-std::numeric_limits<double>::max()};
@@ -77,111 +57,6 @@ struct Box
             hi[d] = std::max(hi[d], p[d]);
         }
     }
-    void add(const Box& b) { add(b.lo); add(b.hi); }
-    double dist2(const Vec3& p) const
-    {
-        double s = 0;
-        for (int d = 0; d < 3; ++d) {
-            const double e = p[d] < lo[d] ? lo[d] - p[d] : (p[d] > hi[d] ? p[d] - hi[d] : 0.0);
-            s += e * e;
-        }
-        return s;
-    }
-};
-
-/// Median-split BVH, leaves of up to 4 triangles. Nearest-triangle query by best-first descent with
-/// box-distance pruning: exact, and fast also for points far from the surface (a missing component).
-class TriangleBvh
-{
-public:
-    explicit TriangleBvh(const Mesh& m) : mMesh(m)
-    {
-        const size_t n = m.triangles.size();
-        mOrder.resize(n);
-        std::iota(mOrder.begin(), mOrder.end(), 0);
-        mBoxes.resize(n);
-        mCentroids.resize(n);
-        for (size_t t = 0; t < n; ++t) {
-            const auto& tri = m.triangles[t];
-            for (int k = 0; k < 3; ++k) mBoxes[t].add(m.points[tri[k]]);
-            mCentroids[t] = (m.points[tri[0]] + m.points[tri[1]] + m.points[tri[2]]) / 3.0;
-        }
-        mNodes.reserve(2 * n / 4 + 2);
-        if (n > 0) build(0, n);
-    }
-
-    /// Distance from p to the mesh (infinity for an empty mesh).
-    double distance(const Vec3& p) const
-    {
-        double best2 = std::numeric_limits<double>::infinity();
-        if (mNodes.empty()) return best2;
-        int stack[128];
-        int top = 0;
-        stack[top++] = 0;
-        while (top > 0) {
-            const Node& node = mNodes[stack[--top]];
-            if (node.box.dist2(p) >= best2) continue;
-            if (node.count > 0) {
-                for (int i = node.first; i < node.first + node.count; ++i) {
-                    const auto& tri = mMesh.triangles[mOrder[i]];
-                    const Vec3 q = closest_on_triangle(p, mMesh.points[tri[0]], mMesh.points[tri[1]],
-                                                       mMesh.points[tri[2]]);
-                    best2 = std::min(best2, (q - p).lengthSqr());
-                }
-                continue;
-            }
-            const double dl = mNodes[node.left].box.dist2(p), dr = mNodes[node.right].box.dist2(p);
-            // Push the farther child first so the nearer one is searched first.
-            if (dl < dr) {
-                if (dr < best2) stack[top++] = node.right;
-                if (dl < best2) stack[top++] = node.left;
-            } else {
-                if (dl < best2) stack[top++] = node.left;
-                if (dr < best2) stack[top++] = node.right;
-            }
-        }
-        return std::sqrt(best2);
-    }
-
-private:
-    struct Node
-    {
-        Box box;
-        int left = -1, right = -1, first = 0, count = 0;
-    };
-
-    int build(size_t begin, size_t end)
-    {
-        const int id = int(mNodes.size());
-        mNodes.emplace_back();
-        Box box, cbox;
-        for (size_t i = begin; i < end; ++i) {
-            box.add(mBoxes[mOrder[i]]);
-            cbox.add(mCentroids[mOrder[i]]);
-        }
-        mNodes[id].box = box;
-        if (end - begin <= 4) {
-            mNodes[id].first = int(begin);
-            mNodes[id].count = int(end - begin);
-            return id;
-        }
-        const Vec3 ext = cbox.hi - cbox.lo;
-        const int axis = ext[0] >= ext[1] && ext[0] >= ext[2] ? 0 : (ext[1] >= ext[2] ? 1 : 2);
-        const size_t mid = (begin + end) / 2;
-        std::nth_element(mOrder.begin() + begin, mOrder.begin() + mid, mOrder.begin() + end,
-                         [&](int a, int b) { return mCentroids[a][axis] < mCentroids[b][axis]; });
-        const int l = build(begin, mid);
-        const int r = build(mid, end);
-        mNodes[id].left = l;
-        mNodes[id].right = r;
-        return id;
-    }
-
-    const Mesh& mMesh;
-    std::vector<int> mOrder;
-    std::vector<Box> mBoxes;
-    std::vector<Vec3> mCentroids;
-    std::vector<Node> mNodes;
 };
 
 // ---------------------------------------------------------------- samples and distances
