@@ -161,13 +161,19 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
     ExtractOptions o;
     o.path = FitPath::Paper; // the paper path's level-0 undo (Auto may take the topology path)
     o.pyramid.levels = 1;
+    const FitResult guarded = extract(vol, o); // the defaults, with the coverage guard (coverage.h)
+    // The undo alone: the coverage guard also holds relaxation moves back (measured: 3 folded edges
+    // without the undo when guarded, 21 unguarded), which would hide what the undo does.
+    o.improve.coverageBoundVoxels = 0.0;
+    o.fit.coverageBoundVoxels = 0.0;
     ExtractOptions without = o;
     without.fit.undoFlips = false;
     const FitResult with = extract(vol, o), old = extract(vol, without);
-    const ValidationReport a = validate(with.mesh), b = validate(old.mesh);
-    INFO("folded edges: undo " << a.foldedEdges << ", no undo " << b.foldedEdges);
+    const ValidationReport a = validate(with.mesh), b = validate(old.mesh), g = validate(guarded.mesh);
+    INFO("folded edges: undo " << a.foldedEdges << ", no undo " << b.foldedEdges << ", defaults " << g.foldedEdges);
     CHECK(b.foldedEdges > 0);  // the case does fold without it
     CHECK(a.foldedEdges * 4 < b.foldedEdges);
+    CHECK(g.foldedEdges * 4 < b.foldedEdges);
     CHECK(with.stats.error.meanVoxels <= old.stats.error.meanVoxels * 1.05);
     ValidateOptions topologyOnly;
     topologyOnly.checkGeometry = false;

@@ -56,7 +56,7 @@ ProjectOptions on_surface_projection(const FitOptions& o)
 /// otherwise (the first fit at a level, from the coarser level's surface) the first projection searches the
 /// full bound. Projections after a relaxation step always search the short distance (the vertex was on S^l).
 ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls,
-                        bool onLevel)
+                        bool onLevel, const CoverageGuard* guard)
 {
     const Mesh& mesh = h.mesh();
     const Adjacency adj = Adjacency::build(mesh);
@@ -81,6 +81,9 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
             const ProjectStats re = project(mesh, adj, f, h.points(), near, &again);
             last.failed = re.failed;
         }
+        // Coverage first: its restores to `before` can leave a star half moved, which the flip undo then
+        // resolves (in the other order the output kept folded edges: MRI brain 52, wm_tracts 150).
+        if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
         if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ++ls.rounds;
     }
@@ -91,7 +94,8 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
 /// (relax, project) rounds restricted to the vertices created by the last split and their one-rings: after
 /// an adaptive pass only that neighbourhood changed, so the rest of the mesh is left as it is (and the cost
 /// follows the refined area, not the mesh size).
-void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls)
+void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls,
+                  const CoverageGuard* guard)
 {
     const Mesh& mesh = h.mesh();
     // Only the rings of that neighbourhood are needed: first those of the new vertices (to find their
@@ -116,6 +120,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         relax(mesh, adj, h.points(), o.relaxation, &fixed);
         const ProjectStats p = project(mesh, adj, f, h.points(), on_surface_projection(o), &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
+        if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
         if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ls.projectionFailures = p.failed;
         ++ls.rounds;
@@ -165,6 +170,8 @@ void check_options(const FitOptions& o)
     if (!(o.uniformMinEdgeVoxels > 0.0)) throw OptionError("uniform-step minimum edge must be > 0 voxels");
     if (o.maxTriangles < 1) throw OptionError("maximum triangle count must be >= 1");
     if (!(o.onSurfaceSearchVoxels > 0.0)) throw OptionError("on-surface search bound must be > 0 voxels");
+    if (!(o.coverageBoundVoxels >= 0.0))
+        throw OptionError("coverage bound must be >= 0 voxels (0 = off), got " + std::to_string(o.coverageBoundVoxels));
     check_options(o.projection);
     if (!(o.relaxation.damping > 0.0 && o.relaxation.damping <= 1.0))
         throw OptionError("relaxation damping must be in (0, 1], got " + std::to_string(o.relaxation.damping));
@@ -186,6 +193,21 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     stats.epsilonWorld = eps;
     stats.epsilonVoxels = eps / h0;
     const double minEdge = o.minEdgeVoxels * h0;
+    // The coverage guard of the level-0 relaxation (FitOptions::coverageBoundVoxels): phi^0's crossings.
+    // Single-level runs only: there the base mesh is level 0's marching cubes, improved under the same
+    // guard, so it covers S^0 with voxel-sized stars. Coming down from level 1 the stars are coarse and
+    // the mesh does not cover S^0 yet (the 256^3 vessel, 5 levels: 269k moves undone, 15 failed
+    // projections, max error 1.50 voxels instead of 0.20).
+    std::vector<Vec3> crossings;
+    std::vector<Vec3> outward;
+    std::optional<CrossingIndex> crossingIndex;
+    std::optional<CoverageGuard> coverageGuard;
+    if (o.coverageBoundVoxels > 0 && L == 0) {
+        crossings = surface_crossings(levels[0], &outward);
+        crossingIndex.emplace(crossings, outward, 2.0 * h0); // buckets of 2 voxels: a star and its bound span 2-4
+        coverageGuard.emplace(*crossingIndex, o.coverageBoundVoxels * h0);
+    }
+    const CoverageGuard* guard = coverageGuard ? &*coverageGuard : nullptr;
 
     auto refine_options = [&](int l, bool uniform) {
         RefineOptions ro;
@@ -209,7 +231,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.trianglesIn = h.mesh().triangleCount();
         // The first fit at a level starts from the coarser level's surface, except in a single-level run,
         // whose base mesh was made on S^0 (pulled onto it by the base improvement).
-        fit_rounds(h, f, o.roundsPerLevel, o, ls, L == 0);
+        fit_rounds(h, f, o.roundsPerLevel, o, ls, L == 0, guard);
 
         if (l == 0) {
             // Uniform steps the coarse levels did not supply (e.g. a two-level pyramid of a thin object):
@@ -231,7 +253,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
                 ls.level = 0;
                 ls.voxelSize = f.voxelSize;
                 ls.trianglesIn = h.mesh().triangleCount();
-                fit_rounds(h, f, o.roundsAfterRefine, o, ls, true);
+                fit_rounds(h, f, o.roundsAfterRefine, o, ls, true, guard);
             }
         }
         const bool uniform = l >= 1 && o.uniformCoarseLevels;
@@ -286,7 +308,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.level = 0;
         ls.voxelSize = f0.voxelSize;
         ls.trianglesIn = h.mesh().triangleCount();
-        local_rounds(h, f0, o.roundsAfterRefine, o, ls);
+        local_rounds(h, f0, o.roundsAfterRefine, o, ls, guard);
         RefineOptions ro = refine_options(0, false);
         // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
         RefineStats ms;
@@ -344,9 +366,9 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     fin.level = 0;
     fin.voxelSize = f0.voxelSize;
     fin.trianglesIn = h.mesh().triangleCount();
-    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin, true);
+    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin, true, guard);
     if (o.unfold.maxPasses > 0) {
-        const UnfoldStats us = unfold(h.mesh(), h.points(), f0, o.unfold);
+        const UnfoldStats us = unfold(h.mesh(), h.points(), f0, o.unfold, guard);
         stats.foldedEdgesBeforeRepair = us.foldedBefore;
         stats.foldedEdgesAfterRepair = us.foldedAfter;
     }
@@ -355,11 +377,15 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     fin.seconds = seconds_since(t0);
     stats.projectionFailures = last.failed;
     stats.secondsFinal = fin.seconds;
+    stats.uncoverUndone = 0;
+    for (const LevelStats& x : stats.perLevel) stats.uncoverUndone += x.uncoverUndone;
+    stats.uncoverUndone += fin.uncoverUndone;
     say(o, level_line(fin, L, h, "final projection onto S^0"));
     stats.perLevel.push_back(fin);
 }
 
-void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorld, FitStats& stats, double boundVoxels)
+void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorld, FitStats& stats, double boundVoxels,
+                    const std::vector<Vec3>* crossings)
 {
     const Mesh& m = h.mesh();
     const double h0 = f0.voxelSize;
@@ -388,6 +414,9 @@ void measure_output(const Hierarchy& h, const LevelField& f0, double epsilonWorl
         for (double d : dv) mx = std::max(mx, d);
         stats.error.vertexMaxVoxels = mx / h0;
     }
+    // The other side: phi^0's crossings the output does not come within the bound of (coverage.h).
+    stats.error.coverage = crossings ? measure_coverage(m, *crossings, boundVoxels * h0, h0)
+                                     : measure_coverage(m, surface_crossings(f0), boundVoxels * h0, h0);
     stats.vertices = m.vertexCount();
     stats.triangles = m.triangleCount();
     stats.maxRefinementLevel = h.maxLevel();
@@ -509,7 +538,7 @@ void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStar
 
 /// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
 FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                        const ExtractOptions& o, Clock::time_point tStart)
+                        const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0)
 {
     FitResult res = start_result(volume, pyr);
     FitStats& st = res.stats;
@@ -567,11 +596,16 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
             io.remesh = false;
             io.maxErrorVoxels = (o.guardedImproveErrorVoxels > 0 ? o.guardedImproveErrorVoxels : o.coarsen.maxErrorVoxels) * toLevelL;
         }
+        // The coverage guard keeps S^0's narrow gaps in a base made at level 0; a coarse level's S^L is the
+        // dilated approximation the fit refines away from (guarding it changed the 256^3 vessel's 5-level
+        // base so that its fit failed 15 projections).
+        if (L > 0) io.coverageBoundVoxels = 0.0;
         const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io);
         st.secondsImprove = seconds_since(t0);
         std::ostringstream s;
         s << "base mesh improvement: " << is.flips << " flips, " << is.splits << " splits, " << is.collapses
-          << " collapses, " << is.rejectedMoves << " moves undone (" << is.rejectedError << " error), min angle mean "
+          << " collapses, " << is.rejectedMoves << " moves undone (" << is.rejectedError << " error, "
+          << is.rejectedCoverage << " coverage), min angle mean "
           << std::fixed << std::setprecision(1) << is.minAngleMeanBefore << " -> " << is.minAngleMeanAfter
           << ", valence 6 " << 100.0 * is.valence6Before << "% -> " << 100.0 * is.valence6After << "%, "
           << std::setprecision(3) << is.seconds << " s";
@@ -616,7 +650,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
     }
     st.secondsFit = seconds_since(t0);
 
-    measure_output(h, fields[0], st.epsilonWorld, st, o.autoMaxErrorVoxels);
+    measure_output(h, fields[0], st.epsilonWorld, st, o.autoMaxErrorVoxels, &crossings0);
     res.mesh = h.mesh();
     finish_result(volume, res, tStart);
     return res;
@@ -625,7 +659,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
 /// The topology path: a base map of the level-0 marching-cubes surface and the map-guided fit
 /// (base_map.h, topology_fit.h). The pyramid's coarse levels are not used.
 FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                           const ExtractOptions& o, Clock::time_point tStart)
+                           const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0)
 {
     FitResult res = start_result(volume, pyr);
     FitStats& st = res.stats;
@@ -696,7 +730,7 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
           << ts.stopReason << "), " << std::fixed << std::setprecision(3) << ts.seconds << " s";
         say(fo, s.str());
     }
-    measure_output(h, f0, st.epsilonWorld, st, o.autoMaxErrorVoxels);
+    measure_output(h, f0, st.epsilonWorld, st, o.autoMaxErrorVoxels, &crossings0);
     res.mesh = h.mesh();
     finish_result(volume, res, tStart);
     return res;
@@ -734,14 +768,16 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");
+    // phi^0's crossings, for the two-sided measure of every path's output (measure_output)
+    const std::vector<Vec3> crossings0 = surface_crossings(fields[0]);
     auto topology = [&](const std::string& why) {
         say(o.fit, "path: topology (" + why + ")");
-        FitResult r = extract_topology(volume, pyr, fields, o, tStart);
+        FitResult r = extract_topology(volume, pyr, fields, o, tStart, crossings0);
         r.stats.pathReason = why;
         return r;
     };
     if (o.path == FitPath::Topology) return topology("asked for");
-    FitResult paper = extract_paper(volume, pyr, fields, o, tStart);
+    FitResult paper = extract_paper(volume, pyr, fields, o, tStart, crossings0);
     if (o.path == FitPath::Paper) {
         paper.stats.pathReason = "asked for";
         return paper;
@@ -800,7 +836,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
                                                         " missed S^0");
         const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
         say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (" + why.str() + ")");
-        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart);
+        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart, crossings0);
     };
     auto retry_for = [&](const FitStats& s) {
         return pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(s) &&
@@ -827,7 +863,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         }
     }
     say(o.fit, "path: topology tried (" + why.str() + ")");
-    FitResult topo = extract_topology(volume, pyr, fields, o, tStart);
+    FitResult topo = extract_topology(volume, pyr, fields, o, tStart, crossings0);
     const double topoMiss = auto_miss_voxels(topo.stats);
     why << "; the topology path's " << topoMiss << " voxels, " << topo.stats.projectionFailures << " off S^0";
     // Closer to S^0 (closer()): the smaller maximum, then the smaller share of the area beyond the bound.

@@ -18,6 +18,7 @@
 #include "vdb_isofit/base_map.h"
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/coarsen.h"
+#include "vdb_isofit/coverage.h"
 #include "vdb_isofit/decimate.h"
 #include "vdb_isofit/improve.h"
 #include "vdb_isofit/distance.h"
@@ -85,6 +86,15 @@ struct FitOptions
     /// Fold repair after the final projection (unfold.h; maxPasses 0 = off). Measured on the soak's 1000
     /// random volumes: the 25 outputs with a folded edge had them at sharp concave creases (blob unions)
     UnfoldOptions unfold;
+    /// > 0: at level 0, relaxation moves (and the fold repair's) that leave a sign change of phi^0 on a voxel
+    /// edge (a marching-cubes vertex) farther than this from the mesh, where the star covered it before,
+    /// are undone (coverage.h, undo_uncovering()), voxels of level 0; 0 = off; >= 0. Relaxation otherwise
+    /// bridges narrow gaps a little per round (each vertex stays on S^0, so no one-sided measure sees it):
+    /// measured on the MRI brain with a covering base mesh, 0.94 -> 1.93 voxels from the primal reference to
+    /// the output unguarded, 1.00 guarded (1.15-2.2 with the fold repair's fallback, unfold.h). 1 (the
+    /// issue-8 bound) rather than the base improvement's 0.5: with 0.5, 416k relaxation moves of the brain
+    /// were undone and the output still missed by 1.86. Single-level runs only (see fit.cpp).
+    double coverageBoundVoxels = 1.0;
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
     std::function<void(const std::string&)> progress;
 };
@@ -99,6 +109,7 @@ struct LevelStats
     size_t verticesOut = 0;
     int rounds = 0;               ///< (relax, project) rounds done
     size_t projectionFailures = 0;///< vertices whose projection failed in the level's last projection
+    size_t uncoverUndone = 0;     ///< vertex moves undone because they uncovered a crossing (level 0)
     double meanMove = 0.0;        ///< mean vertex move of the level's first projection, world units
     double maxMove = 0.0;
     bool uniform = false;         ///< refinement pass was a uniform step
@@ -119,6 +130,9 @@ struct ErrorStats
     /// maxima saturate at the distance band (3 voxels)
     double areaShareAboveBound = 0.0;
     double vertexMaxVoxels = 0.0;  ///< max first-order distance phi/|grad phi| of a vertex to S^0, voxels
+    /// the other side: sign changes of phi^0 on voxel edges (marching cubes' vertices) farther from the
+    /// output than the bound passed to measure_output() (coverage.h, measure_coverage())
+    CoverageStats coverage;
 };
 
 /// Everything measured by extract() (and written by stats.h as JSON).
@@ -158,6 +172,7 @@ struct FitStats
     size_t foldedEdgesBeforeRepair = 0; ///< edges folded beyond FitOptions::unfold's angle after the final
                                         ///< projection, before the fold repair (unfold.h)
     size_t foldedEdgesAfterRepair = 0;  ///< ... after it
+    size_t uncoverUndone = 0;           ///< vertex moves undone at level 0 because they uncovered a crossing
     // output
     size_t vertices = 0, triangles = 0;
     int maxRefinementLevel = 0;        ///< deepest red level of the hierarchy
@@ -271,9 +286,10 @@ void fit_hierarchy(Hierarchy& hierarchy, const std::vector<LevelField>& levels, 
                    FitStats& stats);
 
 /// Measure the output against level 0 (error, quality and topology fields of `stats`); boundVoxels (voxels
-/// of level 0, > 0) sets ErrorStats::areaShareAboveBound.
+/// of level 0, > 0) sets ErrorStats::areaShareAboveBound and the coverage bound. `crossings`: level 0's
+/// surface_crossings() when the caller has them (computed here otherwise).
 void measure_output(const Hierarchy& hierarchy, const LevelField& level0, double epsilonWorld, FitStats& stats,
-                    double boundVoxels = 1.0);
+                    double boundVoxels = 1.0, const std::vector<Vec3>* crossings = nullptr);
 
 /// Check FitOptions; throws OptionError naming the field.
 void check_options(const FitOptions& options);

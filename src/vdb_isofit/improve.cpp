@@ -1,5 +1,7 @@
 #include "vdb_isofit/improve.h"
 
+#include "vdb_isofit/coverage.h"
+
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/iso_pull.h"
 #include "vdb_isofit/mesh_edit.h"
@@ -12,6 +14,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <optional>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -22,7 +25,7 @@ using namespace detail;
 
 namespace {
 
-constexpr signed char kMoveOk = 0, kMoveFolds = 1, kMoveFarFromSurface = 2;
+constexpr signed char kMoveOk = 0, kMoveFolds = 1, kMoveFarFromSurface = 2, kMoveUncovers = 3;
 
 /// Vertices whose positions the check of a move of v reads: those of v's triangles and of the triangles
 /// across their edges (sorted, unique). Symmetric: w is in v's set exactly when v is in w's (a triangle
@@ -46,13 +49,15 @@ void move_reads(const MeshEditor& ed, int v, std::vector<int>& out)
 /// Verdict on moving v from pos(v) to `to`, the other vertices at pos(w): kMoveFolds when one of v's
 /// triangles would degenerate (area below minArea), turn its normal beyond acos(cosTurn) or fold against a
 /// neighbour across one of its edges; kMoveFarFromSurface when, with maxErr > 0, a face sample of v's fan
-/// would lie farther than maxErr (world units) from {phi = 0}; else kMoveOk. Reads only the positions of
+/// would lie farther than maxErr (world units) from {phi = 0}; kMoveUncovers when `guard` is given and the
+/// move would leave a crossing it covered uncovered (coverage.h); else kMoveOk. Reads only the positions of
 /// move_reads(v). Thread-safe given its own puller.
 /// `across[t][k]`: the triangle across edge (tri[k], tri[k+1]) of triangle t, -1 when the edge has no twin
 /// (built once per round before smoothing: moves change no connectivity).
 template<typename Pos>
 signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int, 3>>& across, int v, const Vec3& to,
-                         const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double maxErr)
+                         const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double maxErr,
+                         const CoverageGuard* guard)
 {
     const Vec3& from = pos(v);
     auto at = [&](int w, bool moved) -> const Vec3& { return w == v ? (moved ? to : from) : pos(w); };
@@ -78,6 +83,17 @@ signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int,
             if (!triangle_near_surface(puller, at(tri[0], true), at(tri[1], true), at(tri[2], true), maxErr))
                 return kMoveFarFromSurface;
         }
+    if (guard) {
+        thread_local std::vector<CoverageGuard::Corners> before, after;
+        before.clear();
+        after.clear();
+        for (int t : ed.vertTris[v]) {
+            const Tri& tri = ed.tris[t];
+            before.push_back({at(tri[0], false), at(tri[1], false), at(tri[2], false)});
+            after.push_back({at(tri[0], true), at(tri[1], true), at(tri[2], true)});
+        }
+        if (!guard->keeps(before, after, (to - from).length())) return kMoveUncovers;
+    }
     return kMoveOk;
 }
 
@@ -131,10 +147,11 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
 {
     const auto start = std::chrono::steady_clock::now();
     if (opt.rounds < 0 || opt.smoothingIterations < 0 || opt.newtonSteps < 0 || !(opt.targetEdgeVoxels > 0) ||
-        !(opt.maxErrorVoxels >= 0) ||
+        !(opt.maxErrorVoxels >= 0) || !(opt.coverageBoundVoxels >= 0) ||
         !(opt.smoothingDamping > 0 && opt.smoothingDamping <= 1))
         throw OptionError("improve_base_mesh: rounds, smoothingIterations, newtonSteps must be >= 0, "
-                          "targetEdgeVoxels > 0 and smoothingDamping in (0, 1]");
+                          "targetEdgeVoxels > 0, maxErrorVoxels and coverageBoundVoxels >= 0 and "
+                          "smoothingDamping in (0, 1]");
     if (!phi.transform().isLinear() || !phi.hasUniformVoxels())
         throw InputError("improve_base_mesh: phi needs a linear transform with uniform voxels; "
                          "resample the grid to cubic voxels");
@@ -154,6 +171,23 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
     const double cosTurn = std::cos(opt.maxNormalChangeDegrees * kPi / 180.0);
     const double cosFlip = std::cos(opt.maxFlipDihedralDegrees * kPi / 180.0);
     const double maxErr = opt.maxErrorVoxels * vs;
+    // coverage guard: the crossings a collapse's fans covered stay covered (coverage.h)
+    std::vector<Vec3> crossings;
+    std::vector<Vec3> outward;
+    std::optional<CrossingIndex> crossingIndex;
+    std::optional<CoverageGuard> guard;
+    if (opt.coverageBoundVoxels > 0) {
+        crossings = surface_crossings(phi, &outward);
+        crossingIndex.emplace(crossings, outward, 2.0 * vs);
+        guard.emplace(*crossingIndex, opt.coverageBoundVoxels * vs);
+    }
+    std::vector<CoverageGuard::Corners> fanBefore, fanAfter;
+    auto corners = [&](const std::vector<int>& tris, std::vector<CoverageGuard::Corners>& out) {
+        for (int t : tris) {
+            const Tri& tri = ed.tris[t];
+            out.push_back({ed.points[tri[0]], ed.points[tri[1]], ed.points[tri[2]]});
+        }
+    };
     // error guard: every triangle of v's fan stays near {phi = 0} (always true without the guard)
     auto fanNear = [&](int v) {
         if (maxErr <= 0) return true;
@@ -182,6 +216,8 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
 
     for (int round = 0; round < opt.rounds; ++round) {
         size_t changed = 0;
+        // every round: guarding only the remeshing rounds left 391 crossings of the brain's base uncovered
+        const CoverageGuard* smoothGuard = guard ? &*guard : nullptr;
         if (opt.remesh && round < opt.rounds - opt.finalRoundsWithoutRemesh) {
             // split long edges (longest first) at the midpoint pulled onto the surface; a split moves no
             // existing vertex, so every candidate's pulled midpoint is known before the serial pass
@@ -195,10 +231,21 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 int t0, t1;
                 if (!ed.edgeTriangles(u, v, t0, t1)) continue;
                 if (edge_length(ed, u, v) <= 4.0 / 3.0 * target) continue;
+                if (guard) {
+                    fanBefore.clear();
+                    corners({t0, t1}, fanBefore);
+                }
                 ed.begin();
                 const Vec3& m = splitAt[i];
                 const int mv = ed.split(u, v, m);
-                if (mv >= 0 && ed.checkTouched(minArea, cosTurn) && fanNear(mv)) {
+                bool covered = true;
+                if (mv >= 0 && guard) { // the pulled midpoint can leave the plane of a gap's bottom
+                    fanAfter.clear();
+                    corners(ed.vertTris[mv], fanAfter);
+                    covered = guard->keeps(fanBefore, fanAfter);
+                    if (!covered) ++st.rejectedCoverage;
+                }
+                if (mv >= 0 && covered && ed.checkTouched(minArea, cosTurn) && fanNear(mv)) {
                     ed.commit();
                     ++st.splits;
                     ++changed;
@@ -230,8 +277,23 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                         for (int n : ed.tris[t])
                             if (n != u && n != v && (ed.points[n] - m).length() > 4.0 / 3.0 * target) longEdge = true;
                 if (longEdge) continue;
+                if (guard) {
+                    fanBefore.clear();
+                    corners(ed.vertTris[u], fanBefore);
+                    for (int t : ed.vertTris[v]) // the two triangles of edge (u, v) are in both fans
+                        if (std::find(ed.vertTris[u].begin(), ed.vertTris[u].end(), t) == ed.vertTris[u].end())
+                            corners({t}, fanBefore);
+                }
                 ed.begin();
-                if (ed.collapse(u, v, m) && ed.checkTouched(minArea, cosTurn) && fanNear(u)) {
+                bool covered = true;
+                const bool collapsed = ed.collapse(u, v, m);
+                if (collapsed && guard) {
+                    fanAfter.clear();
+                    corners(ed.vertTris[u], fanAfter);
+                    covered = guard->keeps(fanBefore, fanAfter);
+                    if (!covered) ++st.rejectedCoverage;
+                }
+                if (collapsed && covered && ed.checkTouched(minArea, cosTurn) && fanNear(u)) {
                     moved[u] = 1;
                     ed.commit();
                     ++st.collapses;
@@ -268,8 +330,20 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     continue;
                 int t0, t1, c, d;
                 if (!flip_wanted(ed, u, v, cosFlip, t0, t1, c, d)) continue;
+                if (guard) {
+                    fanBefore.clear();
+                    corners({t0, t1}, fanBefore);
+                }
                 ed.begin();
-                if (ed.flip(u, v) && ed.checkTouched(minArea, cosTurn) &&
+                const bool flipped = ed.flip(u, v);
+                bool covered = true;
+                if (flipped && guard) { // a flip's diagonal can span a narrow gap's walls
+                    fanAfter.clear();
+                    corners({t0, t1}, fanAfter);
+                    covered = guard->keeps(fanBefore, fanAfter);
+                    if (!covered) ++st.rejectedCoverage;
+                }
+                if (flipped && covered && ed.checkTouched(minArea, cosTurn) &&
                     (maxErr <= 0 || (triangle_near_surface(puller, ed, t0, maxErr) &&
                                      triangle_near_surface(puller, ed, t1, maxErr)))) {
                     ed.commit();
@@ -341,7 +415,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                         if (!movable(v)) continue;
                         const int vi = int(v);
                         verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
-                                                  pl, minArea, cosTurn, maxErr);
+                                                  pl, minArea, cosTurn, maxErr, smoothGuard);
                     }
                 });
             }
@@ -350,7 +424,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 if (!movable(v)) continue;
                 const int vi = int(v);
                 const int r = recheck[v] ? move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
-                                                        puller, minArea, cosTurn, maxErr)
+                                                        puller, minArea, cosTurn, maxErr, smoothGuard)
                                          : verdict[v];
                 if (r == kMoveOk) {
                     ed.points[v] = next[v];
@@ -358,6 +432,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 }
                 ++st.rejectedMoves;
                 if (r == kMoveFarFromSurface) ++st.rejectedError;
+                if (r == kMoveUncovers) ++st.rejectedCoverage;
                 if (!opt.parallelChecks) continue;   // every vertex is checked serially anyway
                 move_reads(ed, vi, reads);
                 for (int w : reads)

@@ -30,6 +30,14 @@ struct ImproveOptions
     /// triangle would be farther than this from {phi = 0} (first-order |phi|/|grad phi|, voxels), so a
     /// coarse mesh cannot be smoothed across a narrow gap (a sulcus). 0 = no error guard. >= 0
     double maxErrorVoxels = 0.0;
+    /// > 0: a collapse, split, flip or smoothing move is also refused when it leaves a sign change of phi on a
+    /// voxel edge (a marching-cubes vertex, coverage.h) farther than this from the mesh that its triangles
+    /// covered within it before, voxels; 0 = off, >= 0. Without it, collapses and smoothing at the bottom of
+    /// a narrow gap, round after round, bridge the gap: measured on the MRI brain's full-resolution base (8
+    /// rounds), 0.25% of the primal marching-cubes reference's area beyond a voxel of the improved mesh, up
+    /// to 3.9 voxels deep; guarded none (max 0.94), for 3.7 -> 7-8 s. extract() turns it off for a coarse
+    /// level's base (fit.cpp).
+    double coverageBoundVoxels = 0.5;
     /// true: the flip rule and the smoothing moves' checks are first evaluated in parallel on a guess of
     /// the serial state (no earlier flip nearby; every earlier move in index order accepted), and only the
     /// edges and vertices next to an earlier flip or rejected move are evaluated again serially; false:
@@ -44,6 +52,7 @@ struct ImproveStats
     size_t collapses = 0;
     size_t rejectedMoves = 0;   ///< smoothing moves undone because a triangle would fold or degenerate
     size_t rejectedError = 0;   ///< edits refused by the error guard (maxErrorVoxels)
+    size_t rejectedCoverage = 0;///< edits refused by the coverage guard (coverageBoundVoxels)
     double minAngleMeanBefore = 0.0, minAngleMeanAfter = 0.0;   ///< degrees
     double below30Before = 0.0, below30After = 0.0;             ///< share of triangles, 0..1
     double valence6Before = 0.0, valence6After = 0.0;           ///< share of vertices, 0..1

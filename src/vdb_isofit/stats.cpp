@@ -145,6 +145,7 @@ std::string stats_json(const FitStats& st)
     j.u("off_surface_vertices", st.offSurfaceVertices);
     j.u("folded_edges_before_repair", st.foldedEdgesBeforeRepair);
     j.u("folded_edges_after_repair", st.foldedEdgesAfterRepair);
+    j.u("uncover_undone", st.uncoverUndone);
     j.open("output");
     j.u("vertices", st.vertices);
     j.u("triangles", st.triangles);
@@ -166,6 +167,13 @@ std::string stats_json(const FitStats& st)
     j.u("triangles_above_epsilon", st.error.trianglesAboveEpsilon);
     j.n("vertex_max_voxels", st.error.vertexMaxVoxels);
     j.n("area_share_above_bound", st.error.areaShareAboveBound);
+    j.open("coverage");
+    j.str("measure", "sign changes of phi^0 on voxel edges (marching-cubes vertices) farther than the bound from the output");
+    j.u("crossings", st.error.coverage.crossings);
+    j.u("misses", st.error.coverage.misses);
+    j.n("max_miss_voxels", st.error.coverage.maxMissVoxels);
+    j.n("seconds", st.error.coverage.seconds);
+    j.close();
     j.close();
     j.open("seconds");
     j.n("read", st.secondsRead);

@@ -44,61 +44,6 @@ double edge_cos(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>&
     return -1.0;
 }
 
-/// The edges whose dihedral depends on v's position: spokes (v, w) and link edges (w_i, w_i+1).
-struct Score
-{
-    int folded = 0;
-    double worst = 1.0; // smallest cosine
-    bool better_than(const Score& o) const { return folded < o.folded || (folded == o.folded && worst > o.worst + 1e-12); }
-};
-
-Score star_score(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double cosFold)
-{
-    Score sc;
-    const int s = adj.offset[v], e = adj.offset[v + 1], k = e - s;
-    auto add = [&](double c) {
-        sc.folded += c < cosFold;
-        sc.worst = std::min(sc.worst, c);
-    };
-    for (int i = 0; i < k; ++i) {
-        const int w = adj.ring[s + i], x = adj.ring[s + (i + 1) % k];
-        add(edge_cos(mesh, adj, P, v, w));
-        add(edge_cos(mesh, adj, P, w, x));
-    }
-    return sc;
-}
-
-bool star_degenerate(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double minArea2)
-{
-    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i)
-        if (!(face_normal(mesh, P, adj.ringFaces[i]).lengthSqr() > minArea2)) return true;
-    return false;
-}
-
-/// Smallest angle of the triangles around v, degrees (0 for a degenerate one).
-double star_min_angle(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v)
-{
-    double mn = 180.0;
-    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
-        const Tri& t = mesh.triangles[adj.ringFaces[i]];
-        for (int k = 0; k < 3; ++k) {
-            const Vec3 a = P[t[(k + 1) % 3]] - P[t[k]], b = P[t[(k + 2) % 3]] - P[t[k]];
-            const double l = a.length() * b.length();
-            if (!(l > 0.0)) return 0.0;
-            mn = std::min(mn, std::acos(std::max(-1.0, std::min(1.0, a.dot(b) / l))) * 180.0 / M_PI);
-        }
-    }
-    return mn;
-}
-
-/// A move of v may not make a sliver: its star's smallest angle must stay at least the smaller of what it
-/// was and minAngle (measured: the spoke-midpoint candidates alone took armadillo_ls's smallest output angle
-/// from 0.25 to 6e-5 degrees, a triangle validate() calls zero-area).
-bool star_sliver(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double oldMin, double minAngle)
-{
-    return star_min_angle(mesh, adj, P, v) < std::min(oldMin, minAngle);
-}
-
 /// Vertices of the folded edges' triangles, ascending.
 std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, double cosFold,
                                size_t* folded)
@@ -135,7 +80,74 @@ std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std
     return out;
 }
 
+/// The corners of v's star triangles (for CoverageGuard::keeps).
+const std::vector<CoverageGuard::Corners>& star_corners(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P,
+                                                        int v, std::vector<CoverageGuard::Corners>& out)
+{
+    out.clear();
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
+        const Tri& t = mesh.triangles[adj.ringFaces[i]];
+        out.push_back({P[t[0]], P[t[1]], P[t[2]]});
+    }
+    return out;
+}
+
 } // namespace
+
+namespace detail {
+
+StarScore star_score(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double cosFold)
+{
+    StarScore sc;
+    const int s = adj.offset[v], e = adj.offset[v + 1], k = e - s;
+    auto add = [&](double c) {
+        sc.folded += c < cosFold;
+        sc.worst = std::min(sc.worst, c);
+    };
+    for (int i = 0; i < k; ++i) {
+        const int w = adj.ring[s + i], x = adj.ring[s + (i + 1) % k];
+        add(edge_cos(mesh, adj, P, v, w));
+        add(edge_cos(mesh, adj, P, w, x));
+    }
+    return sc;
+}
+
+bool star_degenerate(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double minArea2)
+{
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i)
+        if (!(face_normal(mesh, P, adj.ringFaces[i]).lengthSqr() > minArea2)) return true;
+    return false;
+}
+
+double star_min_angle(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v)
+{
+    double mn = 180.0;
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
+        const Tri& t = mesh.triangles[adj.ringFaces[i]];
+        for (int k = 0; k < 3; ++k) {
+            const Vec3 a = P[t[(k + 1) % 3]] - P[t[k]], b = P[t[(k + 2) % 3]] - P[t[k]];
+            const double l = a.length() * b.length();
+            if (!(l > 0.0)) return 0.0;
+            mn = std::min(mn, std::acos(std::max(-1.0, std::min(1.0, a.dot(b) / l))) * 180.0 / M_PI);
+        }
+    }
+    return mn;
+}
+
+// A move of v may not make a sliver (measured: the spoke-midpoint candidates alone took armadillo_ls's
+// smallest output angle from 0.25 to 6e-5 degrees, a triangle validate() calls zero-area).
+bool star_sliver(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double oldMin, double minAngle)
+{
+    return star_min_angle(mesh, adj, P, v) < std::min(oldMin, minAngle);
+}
+
+} // namespace detail
+
+using detail::StarScore;
+using detail::star_score;
+using detail::star_degenerate;
+using detail::star_min_angle;
+using detail::star_sliver;
 
 size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
                           double foldAngleDegrees)
@@ -145,7 +157,8 @@ size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vec
     return folded;
 }
 
-UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& field, const UnfoldOptions& o)
+UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& field, const UnfoldOptions& o,
+                   const CoverageGuard* guard)
 {
     if (!(o.foldAngleDegrees > 90.0 && o.foldAngleDegrees <= 180.0))
         throw OptionError("unfold: fold angle must be in (90, 180] degrees, got " + std::to_string(o.foldAngleDegrees));
@@ -163,6 +176,7 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
     std::vector<int> verts = fold_vertices(mesh, adj, P, cosFold, &st.foldedBefore);
     st.foldedAfter = st.foldedBefore;
     std::vector<Vec3> cand;
+    std::vector<CoverageGuard::Corners> starBefore, starAfter;
     for (int pass = 0; pass < o.maxPasses && st.foldedAfter > 0; ++pass) {
         ++st.passes;
         size_t moved = 0;
@@ -173,7 +187,7 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
             for (int i = s; i < e; ++i) c += P[adj.ring[i]];
             c /= double(e - s);
             const Vec3 old = P[v];
-            Score best = star_score(mesh, adj, P, v, cosFold);
+            StarScore best = star_score(mesh, adj, P, v, cosFold);
             const double oldMin = star_min_angle(mesh, adj, P, v);
             Vec3 bestPos = old;
             // The centroid, halfway to it (a full step can overshoot on a thin ring), and the vertex's own
@@ -183,6 +197,7 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
             // the midpoint of every spoke and the centroid of every star triangle (a pleat whose ring is
             // lopsided opens towards one side only; the centroid then moves the vertex the wrong way).
             cand.clear();
+            if (guard) star_corners(mesh, adj, P, v, starBefore);
             for (const double w : {1.0, 0.75, 0.5, 0.25, 0.0}) cand.push_back(old + w * (c - old));
             for (int i = s; i < e; ++i) {
                 const Vec3& w0 = P[adj.ring[i]];
@@ -190,18 +205,31 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
                 cand.push_back(0.5 * (old + w0));
                 cand.push_back((old + w0 + w1) / 3.0);
             }
+            // With a coverage guard, the best candidate that keeps the star's crossings covered wins; when
+            // none does, the best one (a fold is the worse defect: measured on a noisy sphere, refusing
+            // those repairs left 4 folded edges where the unguarded fit had none).
+            StarScore bestAny = best;
+            Vec3 bestAnyPos = old;
             for (const Vec3& q : cand) {
                 Vec3 foot;
                 if (!smp.surfaceFoot(q, o.footRadiusVoxels * h, foot)) continue;
                 P[v] = foot;
-                const Score sc = star_score(mesh, adj, P, v, cosFold);
-                if (sc.better_than(best) && !star_degenerate(mesh, adj, P, v, minArea2) &&
-                    !star_sliver(mesh, adj, P, v, oldMin, o.minAngleDegrees)) {
-                    best = sc;
-                    bestPos = foot;
+                const StarScore sc = star_score(mesh, adj, P, v, cosFold);
+                if ((sc.better_than(best) || (guard && sc.better_than(bestAny))) &&
+                    !star_degenerate(mesh, adj, P, v, minArea2) && !star_sliver(mesh, adj, P, v, oldMin, o.minAngleDegrees)) {
+                    if (sc.better_than(bestAny)) {
+                        bestAny = sc;
+                        bestAnyPos = foot;
+                    }
+                    if (sc.better_than(best) &&
+                        (!guard || guard->keeps(starBefore, star_corners(mesh, adj, P, v, starAfter), (foot - old).length()))) {
+                        best = sc;
+                        bestPos = foot;
+                    }
                 }
                 P[v] = old;
             }
+            if (guard && bestPos == old) bestPos = bestAnyPos;
             if (bestPos != old) {
                 P[v] = bestPos;
                 ++moved;

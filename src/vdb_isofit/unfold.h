@@ -23,6 +23,7 @@
 /// above 1 voxel of error; 2 of them, anisotropic, 708 and 857, also keep a folded edge in world space,
 /// which they did not without the sliver guard: 0.2 degrees kept 857 fold-free, but no value kept both).
 
+#include "vdb_isofit/coverage.h"
 #include "vdb_isofit/field.h"
 #include "vdb_isofit/mesh.h"
 
@@ -56,8 +57,10 @@ struct UnfoldStats
 /// Repair folded edges of the closed mesh `mesh` with positions `points` (which may be mesh.points or
 /// Hierarchy::points()) against S^0 of `field` (see the file comment). Vertices move only onto S^0.
 /// Precondition: closed manifold oriented mesh. Throws OptionError on bad options.
+/// `guard` (optional, coverage.h): a move must also keep the crossings of S^0 its star covered (on the MRI
+/// brain the repair moves ~2000 stars; unguarded they bridged narrow gaps the relaxation was kept from).
 UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField& field,
-                   const UnfoldOptions& options = {});
+                   const UnfoldOptions& options = {}, const CoverageGuard* guard = nullptr);
 
 /// Triangles (positions `points`) whose normal points against grad phi of `field` at their centroid:
 /// turned over with respect to the surface (a pleat of the mesh lying on S^l). Callers of undo_flips()
@@ -69,5 +72,28 @@ std::vector<unsigned char> triangles_against_surface(const Mesh& mesh, const std
 /// Edges of `mesh` (positions `points`) whose triangles' normals make an angle above foldAngleDegrees.
 size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& points,
                           double foldAngleDegrees);
+
+namespace detail {
+/// Folded edges and the worst fold of the edges whose dihedral depends on v's position (its spokes and its
+/// link edges), shared by unfold() and restore_coverage() (coverage.h) to accept a move of v.
+struct StarScore
+{
+    int folded = 0;      ///< edges whose normals' cosine is below cosFold
+    double worst = 1.0;  ///< the smallest cosine
+    bool better_than(const StarScore& o) const
+    {
+        return folded < o.folded || (folded == o.folded && worst > o.worst + 1e-12);
+    }
+};
+/// `adj` must hold the rings of v and of its neighbours (link edges read theirs).
+StarScore star_score(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double cosFold);
+/// True when a triangle around v has twice-area squared at most minArea2 (world units^4).
+bool star_degenerate(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double minArea2);
+/// Smallest angle of the triangles around v, degrees (0 for a degenerate one).
+double star_min_angle(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v);
+/// True when v's star's smallest angle fell below the smaller of oldMin and minAngle (degrees): a sliver.
+bool star_sliver(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int v, double oldMin,
+                 double minAngle);
+} // namespace detail
 
 } // namespace vdb_isofit
