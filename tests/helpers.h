@@ -31,6 +31,9 @@ struct TestShape
 
 enum class ShapeKind { Sphere, Torus, HollowSphere, Vessel, Blob };
 
+/// Exact signed distance of the axis-aligned box centre +- half (world units).
+double box_sdf(const Vec3& p, const Vec3& centre, const Vec3& half);
+
 /// Sphere of `radius` at `centre` (world units). One component, genus 0.
 TestShape sphere_shape(double radius, const Vec3& centre = Vec3(0.0));
 /// Torus around the z axis: `major` radius of the tube's centre circle, `minor` tube radius. Genus 1.

@@ -26,14 +26,6 @@ using namespace vdb_isofit::test;
 
 namespace {
 
-double box_sdf(const Vec3& p, const Vec3& centre, const Vec3& half)
-{
-    const Vec3 q(std::abs(p[0] - centre[0]) - half[0], std::abs(p[1] - centre[1]) - half[1],
-                 std::abs(p[2] - centre[2]) - half[2]);
-    const Vec3 out(std::max(q[0], 0.0), std::max(q[1], 0.0), std::max(q[2], 0.0));
-    return out.length() + std::min(std::max({q[0], q[1], q[2]}), 0.0);
-}
-
 /// A block 36 x 36 x 20 voxels with five parallel slots cut into its top, `width` voxels wide and 8 deep:
 /// narrow gaps whose walls a smoothing step pulls together.
 TestShape slotted_block(double h, double width)

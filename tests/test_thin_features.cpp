@@ -17,15 +17,6 @@ using namespace vdb_isofit::test;
 
 namespace {
 
-/// Exact SDF of the axis-aligned box centre +- half.
-double box_sdf(const Vec3& p, const Vec3& centre, const Vec3& half)
-{
-    const Vec3 q(std::abs(p[0] - centre[0]) - half[0], std::abs(p[1] - centre[1]) - half[1],
-                 std::abs(p[2] - centre[2]) - half[2]);
-    const Vec3 out(std::max(q[0], 0.0), std::max(q[1], 0.0), std::max(q[2], 0.0));
-    return out.length() + std::min(std::max({q[0], q[1], q[2]}), 0.0);
-}
-
 /// Exact SDF of the capsule of radius r around the segment a-b.
 double capsule_sdf(const Vec3& p, const Vec3& a, const Vec3& b, double r)
 {

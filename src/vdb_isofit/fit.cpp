@@ -82,7 +82,8 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
             last.failed = re.failed;
         }
         // Coverage first: its restores to `before` can leave a star half moved, which the flip undo then
-        // resolves (in the other order the output kept folded edges: MRI brain 52, wm_tracts 150).
+        // resolves (measured in the other order, with an undo after the fold repair as well: the outputs
+        // kept folded edges, MRI brain 52, wm_tracts 150; in this order and without it, 0 and 2).
         if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
         if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
         ++ls.rounds;

@@ -171,7 +171,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
     const double cosTurn = std::cos(opt.maxNormalChangeDegrees * kPi / 180.0);
     const double cosFlip = std::cos(opt.maxFlipDihedralDegrees * kPi / 180.0);
     const double maxErr = opt.maxErrorVoxels * vs;
-    // coverage guard: the crossings a collapse's fans covered stay covered (coverage.h)
+    // coverage guard: the crossings an edit's triangles covered stay covered (coverage.h)
     std::vector<Vec3> crossings;
     std::vector<Vec3> outward;
     std::optional<CrossingIndex> crossingIndex;
@@ -214,10 +214,11 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
         return edges;
     };
 
+    // The smoothing moves are guarded in every round: guarding only the remeshing rounds left 391 of the
+    // MRI brain's crossings beyond a voxel of its base.
+    const CoverageGuard* smoothGuard = guard ? &*guard : nullptr;
     for (int round = 0; round < opt.rounds; ++round) {
         size_t changed = 0;
-        // every round: guarding only the remeshing rounds left 391 crossings of the brain's base uncovered
-        const CoverageGuard* smoothGuard = guard ? &*guard : nullptr;
         if (opt.remesh && round < opt.rounds - opt.finalRoundsWithoutRemesh) {
             // split long edges (longest first) at the midpoint pulled onto the surface; a split moves no
             // existing vertex, so every candidate's pulled midpoint is known before the serial pass

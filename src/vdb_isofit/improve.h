@@ -76,7 +76,9 @@ struct ImproveStats
 /// smoothing or created by splits are pulled back onto {phi = 0} of trilinear phi with a few Newton steps.
 /// Topology (components, genus) is kept: every edit is checked locally and undone when it would break the
 /// closed oriented 2-manifold. Splits, collapses and flips are serial; the same result for any thread count.
-/// Cost O(rounds * triangles).
+/// With coverageBoundVoxels > 0 every edit is also held to the crossings of {phi = 0} it covered (coverage.h):
+/// a base made at full resolution keeps its narrow gaps. Cost O(rounds * triangles), about twice that with
+/// the coverage guard (MRI brain, 283k triangles: 3.7 -> 7-8 s on 2 cores).
 ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi,
                                const ImproveOptions& options = {});
 
