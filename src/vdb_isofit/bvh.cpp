@@ -120,10 +120,12 @@ void TriangleBvh::build(size_t begin, size_t end, size_t id)
     }
 }
 
-bool TriangleBvh::anyWithin(const Vec3& p, double r) const
+template <class Visit>
+void TriangleBvh::descend(const Vec3& p, double& r2, Visit&& visit) const
 {
-    if (mNodes.empty()) return false;
-    const double r2 = r * r;
+    if (mNodes.empty()) return;
+    // Depth is at most ~log2(n/4) + 1 for a median split, and the stack holds at most one pending sibling
+    // per level: 128 covers any mesh that fits in memory.
     int stack[128];
     int top = 0;
     stack[top++] = 0;
@@ -131,15 +133,11 @@ bool TriangleBvh::anyWithin(const Vec3& p, double r) const
         const Node& node = mNodes[stack[--top]];
         if (node.box.dist2(p) > r2) continue;
         if (node.count > 0) {
-            for (int i = node.first; i < node.first + node.count; ++i) {
-                const Tri& tri = mTriangles[mOrder[i]];
-                if (mBoxes[mOrder[i]].dist2(p) > r2) continue;
-                if ((closest_on_triangle(p, mPoints[tri[0]], mPoints[tri[1]], mPoints[tri[2]]) - p).lengthSqr() <= r2)
-                    return true;
-            }
+            for (int i = node.first; i < node.first + node.count; ++i)
+                if (visit(mOrder[i], r2)) return;
             continue;
         }
-        // nearer child last, so it is searched first
+        // Push the farther child first so the nearer one is searched first.
         const double dl = mNodes[node.left].box.dist2(p), dr = mNodes[node.right].box.dist2(p);
         if (dl < dr) {
             if (dr <= r2) stack[top++] = node.right;
@@ -149,43 +147,35 @@ bool TriangleBvh::anyWithin(const Vec3& p, double r) const
             stack[top++] = node.right;
         }
     }
-    return false;
+}
+
+bool TriangleBvh::anyWithin(const Vec3& p, double r) const
+{
+    double r2 = r * r;
+    bool found = false;
+    descend(p, r2, [&](int t, double& bound2) {
+        if (mBoxes[t].dist2(p) > bound2) return false;
+        const Tri& tri = mTriangles[t];
+        found = (closest_on_triangle(p, mPoints[tri[0]], mPoints[tri[1]], mPoints[tri[2]]) - p).lengthSqr() <= bound2;
+        return found;
+    });
+    return found;
 }
 
 int TriangleBvh::nearest(const Vec3& p, double maxDistance, double& distance) const
 {
     double best2 = std::isfinite(maxDistance) ? maxDistance * maxDistance : std::numeric_limits<double>::infinity();
     int bestTri = -1;
-    if (mNodes.empty()) return -1;
-    // Depth is at most ~log2(n/4) + 1 for a median split: 64 covers any mesh that fits in memory.
-    int stack[128];
-    int top = 0;
-    stack[top++] = 0;
-    while (top > 0) {
-        const Node& node = mNodes[stack[--top]];
-        if (node.box.dist2(p) > best2) continue;
-        if (node.count > 0) {
-            for (int i = node.first; i < node.first + node.count; ++i) {
-                const Tri& tri = mTriangles[mOrder[i]];
-                const Vec3 q = closest_on_triangle(p, mPoints[tri[0]], mPoints[tri[1]], mPoints[tri[2]]);
-                const double d2 = (q - p).lengthSqr();
-                if (d2 < best2 || (d2 == best2 && (bestTri < 0 || mOrder[i] < bestTri))) {
-                    best2 = d2;
-                    bestTri = mOrder[i];
-                }
-            }
-            continue;
+    descend(p, best2, [&](int t, double& bound2) {
+        const Tri& tri = mTriangles[t];
+        const double d2 = (closest_on_triangle(p, mPoints[tri[0]], mPoints[tri[1]], mPoints[tri[2]]) - p).lengthSqr();
+        // ties by index: the same triangle whatever the traversal order
+        if (d2 < bound2 || (d2 == bound2 && (bestTri < 0 || t < bestTri))) {
+            bound2 = d2;
+            bestTri = t;
         }
-        const double dl = mNodes[node.left].box.dist2(p), dr = mNodes[node.right].box.dist2(p);
-        // Push the farther child first so the nearer one is searched first.
-        if (dl < dr) {
-            if (dr <= best2) stack[top++] = node.right;
-            if (dl <= best2) stack[top++] = node.left;
-        } else {
-            if (dl <= best2) stack[top++] = node.left;
-            if (dr <= best2) stack[top++] = node.right;
-        }
-    }
+        return false;
+    });
     if (bestTri >= 0) distance = std::sqrt(best2);
     return bestTri;
 }

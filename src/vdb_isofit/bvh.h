@@ -51,6 +51,9 @@ private:
         int left = -1, right = -1, first = 0, count = 0;
     };
     void build(size_t begin, size_t end, size_t id);
+    /// Best-first descent over the nodes whose boxes are within sqrt(r2) of p; visit(triangle, r2) may
+    /// shrink r2 (a nearer hit) and returns true to stop.
+    template <class Visit> void descend(const Vec3& p, double& r2, Visit&& visit) const;
 
     const std::vector<Vec3>& mPoints;
     const std::vector<Tri>& mTriangles;
