@@ -211,14 +211,13 @@ bool CoverageGuard::keeps(const std::vector<Corners>& before, const std::vector<
     // that a miss an earlier stage left could not drift farther, made the MRI brain's improvement and fit
     // twice as slow and left 16-57 folded edges in the scans' outputs, for max errors of 1.0-1.1 instead
     // of 1.15-1.5 voxels against the primal reference.)
-    const double reach = mBound;
     Vec3 lo(std::numeric_limits<double>::max()), hi(-std::numeric_limits<double>::max());
     for (const Prepared& t : B)
         for (int d = 0; d < 3; ++d) {
-            lo[d] = std::min(lo[d], t.lo[d] - reach);
-            hi[d] = std::max(hi[d], t.hi[d] + reach);
+            lo[d] = std::min(lo[d], t.lo[d] - mBound);
+            hi[d] = std::max(hi[d], t.hi[d] + mBound);
         }
-    const double b2 = mBound * mBound, r2 = reach * reach;
+    const double b2 = mBound * mBound;
     // A crossing within bound - moved of `before` is within the bound of `after` (every point of a triangle
     // moves by at most the largest move of its corners): only the rest is measured against `after`.
     const double safe = mBound - moved;
@@ -233,7 +232,7 @@ bool CoverageGuard::keeps(const std::vector<Corners>& before, const std::vector<
         const Vec3& c = X[size_t(i)];
         if (c[0] < lo[0] || c[1] < lo[1] || c[2] < lo[2] || c[0] > hi[0] || c[1] > hi[1] || c[2] > hi[2]) return;
         const Vec3& out = D[size_t(i)];
-        double best = r2; // only distances within the reach matter
+        double best = b2; // only distances within the bound matter
         bool near = false;
         for (const Prepared& t : B) {
             if (!(t.n.dot(out) > 0.0) || t.box2(c) > best) continue;
@@ -256,6 +255,18 @@ bool CoverageGuard::keeps(const std::vector<Corners>& before, const std::vector<
         if (failing) failing->push_back(i);
     });
     return ok;
+}
+
+const std::vector<CoverageGuard::Corners>& star_corners(const Mesh& mesh, const Adjacency& adj,
+                                                        const std::vector<Vec3>& P, int v,
+                                                        std::vector<CoverageGuard::Corners>& out)
+{
+    out.clear();
+    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
+        const Tri& t = mesh.triangles[adj.ringFaces[i]];
+        out.push_back({P[t[0]], P[t[1]], P[t[2]]});
+    }
+    return out;
 }
 
 CoverageStats measure_coverage(const Mesh& mesh, const std::vector<Vec3>& crossings, double bound, double voxel)
@@ -292,14 +303,7 @@ size_t undo_uncovering(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>
         double moved = (P[v] - before[v]).length();
         for (int k = s; k < e; ++k) moved = std::max(moved, (P[size_t(adj.ring[k])] - before[size_t(adj.ring[k])]).length());
         if (moved == 0.0) return false;
-        b.clear();
-        a.clear();
-        for (int k = s; k < e; ++k) {
-            const Tri& t = mesh.triangles[size_t(adj.ringFaces[k])];
-            b.push_back({before[t[0]], before[t[1]], before[t[2]]});
-            a.push_back({P[t[0]], P[t[1]], P[t[2]]});
-        }
-        return !guard.keeps(b, a, moved);
+        return !guard.keeps(star_corners(mesh, adj, before, int(v), b), star_corners(mesh, adj, P, int(v), a), moved);
     };
     std::vector<unsigned char> flagged(nv, 0);
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nv, 1024), [&](const tbb::blocked_range<size_t>& r) {

@@ -125,6 +125,12 @@ std::vector<Vec3> surface_crossings(const openvdb::FloatGrid& phi, std::vector<V
 /// Cost O(triangles log triangles + crossings log triangles).
 CoverageStats measure_coverage(const Mesh& mesh, const std::vector<Vec3>& crossings, double bound, double voxel);
 
+/// The corners of v's star triangles (positions P; `adj` holds v's ring) into `out`, which is returned: the
+/// `before`/`after` of CoverageGuard::keeps() for a move of v.
+const std::vector<CoverageGuard::Corners>& star_corners(const Mesh& mesh, const Adjacency& adj,
+                                                        const std::vector<Vec3>& P, int v,
+                                                        std::vector<CoverageGuard::Corners>& out);
+
 /// Undo the moves (positions `before` -> `points`) that uncovered a crossing: every vertex whose star
 /// (its triangles, `adj` holds its ring) no longer covers a crossing within the guard's bound that it
 /// covered with the positions `before` gets its star's vertices back to `before`, repeated until none is

@@ -181,12 +181,25 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
         crossingIndex.emplace(crossings, outward, 2.0 * vs);
         guard.emplace(*crossingIndex, opt.coverageBoundVoxels * vs);
     }
+    // An edit's check: remember() its triangles before, then kept() compares them with the ones after.
     std::vector<CoverageGuard::Corners> fanBefore, fanAfter;
     auto corners = [&](const std::vector<int>& tris, std::vector<CoverageGuard::Corners>& out) {
         for (int t : tris) {
             const Tri& tri = ed.tris[t];
             out.push_back({ed.points[tri[0]], ed.points[tri[1]], ed.points[tri[2]]});
         }
+    };
+    auto remember = [&](const std::vector<int>& tris) {
+        fanBefore.clear();
+        if (guard) corners(tris, fanBefore);
+    };
+    auto kept = [&](const std::vector<int>& tris) {
+        if (!guard) return true;
+        fanAfter.clear();
+        corners(tris, fanAfter);
+        if (guard->keeps(fanBefore, fanAfter)) return true;
+        ++st.rejectedCoverage;
+        return false;
     };
     // error guard: every triangle of v's fan stays near {phi = 0} (always true without the guard)
     auto fanNear = [&](int v) {
@@ -232,21 +245,12 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 int t0, t1;
                 if (!ed.edgeTriangles(u, v, t0, t1)) continue;
                 if (edge_length(ed, u, v) <= 4.0 / 3.0 * target) continue;
-                if (guard) {
-                    fanBefore.clear();
-                    corners({t0, t1}, fanBefore);
-                }
+                remember({t0, t1});
                 ed.begin();
                 const Vec3& m = splitAt[i];
                 const int mv = ed.split(u, v, m);
-                bool covered = true;
-                if (mv >= 0 && guard) { // the pulled midpoint can leave the plane of a gap's bottom
-                    fanAfter.clear();
-                    corners(ed.vertTris[mv], fanAfter);
-                    covered = guard->keeps(fanBefore, fanAfter);
-                    if (!covered) ++st.rejectedCoverage;
-                }
-                if (mv >= 0 && covered && ed.checkTouched(minArea, cosTurn) && fanNear(mv)) {
+                // (the pulled midpoint can leave the plane of a gap's bottom)
+                if (mv >= 0 && kept(ed.vertTris[mv]) && ed.checkTouched(minArea, cosTurn) && fanNear(mv)) {
                     ed.commit();
                     ++st.splits;
                     ++changed;
@@ -279,22 +283,14 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                             if (n != u && n != v && (ed.points[n] - m).length() > 4.0 / 3.0 * target) longEdge = true;
                 if (longEdge) continue;
                 if (guard) {
-                    fanBefore.clear();
-                    corners(ed.vertTris[u], fanBefore);
+                    std::vector<int> fans = ed.vertTris[u];
                     for (int t : ed.vertTris[v]) // the two triangles of edge (u, v) are in both fans
                         if (std::find(ed.vertTris[u].begin(), ed.vertTris[u].end(), t) == ed.vertTris[u].end())
-                            corners({t}, fanBefore);
+                            fans.push_back(t);
+                    remember(fans);
                 }
                 ed.begin();
-                bool covered = true;
-                const bool collapsed = ed.collapse(u, v, m);
-                if (collapsed && guard) {
-                    fanAfter.clear();
-                    corners(ed.vertTris[u], fanAfter);
-                    covered = guard->keeps(fanBefore, fanAfter);
-                    if (!covered) ++st.rejectedCoverage;
-                }
-                if (collapsed && covered && ed.checkTouched(minArea, cosTurn) && fanNear(u)) {
+                if (ed.collapse(u, v, m) && kept(ed.vertTris[u]) && ed.checkTouched(minArea, cosTurn) && fanNear(u)) {
                     moved[u] = 1;
                     ed.commit();
                     ++st.collapses;
@@ -331,20 +327,10 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     continue;
                 int t0, t1, c, d;
                 if (!flip_wanted(ed, u, v, cosFlip, t0, t1, c, d)) continue;
-                if (guard) {
-                    fanBefore.clear();
-                    corners({t0, t1}, fanBefore);
-                }
+                remember({t0, t1});
                 ed.begin();
-                const bool flipped = ed.flip(u, v);
-                bool covered = true;
-                if (flipped && guard) { // a flip's diagonal can span a narrow gap's walls
-                    fanAfter.clear();
-                    corners({t0, t1}, fanAfter);
-                    covered = guard->keeps(fanBefore, fanAfter);
-                    if (!covered) ++st.rejectedCoverage;
-                }
-                if (flipped && covered && ed.checkTouched(minArea, cosTurn) &&
+                // (a flip's diagonal can span a narrow gap's walls)
+                if (ed.flip(u, v) && kept({t0, t1}) && ed.checkTouched(minArea, cosTurn) &&
                     (maxErr <= 0 || (triangle_near_surface(puller, ed, t0, maxErr) &&
                                      triangle_near_surface(puller, ed, t1, maxErr)))) {
                     ed.commit();

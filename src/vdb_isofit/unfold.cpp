@@ -80,18 +80,6 @@ std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std
     return out;
 }
 
-/// The corners of v's star triangles (for CoverageGuard::keeps).
-const std::vector<CoverageGuard::Corners>& star_corners(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P,
-                                                        int v, std::vector<CoverageGuard::Corners>& out)
-{
-    out.clear();
-    for (int i = adj.offset[v]; i < adj.offset[v + 1]; ++i) {
-        const Tri& t = mesh.triangles[adj.ringFaces[i]];
-        out.push_back({P[t[0]], P[t[1]], P[t[2]]});
-    }
-    return out;
-}
-
 } // namespace
 
 namespace detail {
@@ -215,8 +203,8 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
                 if (!smp.surfaceFoot(q, o.footRadiusVoxels * h, foot)) continue;
                 P[v] = foot;
                 const StarScore sc = star_score(mesh, adj, P, v, cosFold);
-                if ((sc.better_than(best) || (guard && sc.better_than(bestAny))) &&
-                    !star_degenerate(mesh, adj, P, v, minArea2) && !star_sliver(mesh, adj, P, v, oldMin, o.minAngleDegrees)) {
+                // (bestAny is at least as good as best, so a candidate better than bestAny is better than best)
+                if (sc.better_than(best) && !star_degenerate(mesh, adj, P, v, minArea2) && !star_sliver(mesh, adj, P, v, oldMin, o.minAngleDegrees)) {
                     if (sc.better_than(bestAny)) {
                         bestAny = sc;
                         bestAnyPos = foot;
