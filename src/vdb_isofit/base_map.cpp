@@ -5,6 +5,8 @@
 
 #include "vdb_isofit/base_map.h"
 
+#include "vdb_isofit/bvh.h"
+
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/mesh_edit.h"
 
@@ -23,13 +25,6 @@
 namespace vdb_isofit {
 
 namespace {
-
-/// Closest point to p on triangle (a, b, c): OpenVDB's (Ericson's regions), without the barycentric output.
-inline Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c)
-{
-    Vec3 uvw;
-    return openvdb::math::closestPointOnTriangleToPoint(a, b, c, p, uvw);
-}
 
 } // namespace
 
