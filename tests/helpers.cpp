@@ -52,6 +52,25 @@ double box_sdf(const Vec3& p, const Vec3& centre, const Vec3& half)
     return out.length() + std::min(std::max({q[0], q[1], q[2]}), 0.0);
 }
 
+TestShape slotted_block(double h, double width)
+{
+    TestShape s;
+    s.name = "slotted block";
+    const Vec3 bc(0, 0, 0), bh(18 * h, 18 * h, 10 * h);
+    s.sdf = [=](const Vec3& p) {
+        double d = box_sdf(p, bc, bh);
+        for (int k = -2; k <= 2; ++k) {
+            const Vec3 sc(k * 6.0 * h + 0.3 * h, 0, 10 * h), sh(0.5 * width * h, 14 * h, 8 * h);
+            d = std::max(d, -box_sdf(p, sc, sh));
+        }
+        return d;
+    };
+    s.bounds = openvdb::BBoxd(bc - bh, bc + bh);
+    s.components = 1;
+    s.eulerCharacteristic = 2;
+    return s;
+}
+
 TestShape sphere_shape(double radius, const Vec3& centre)
 {
     TestShape s;

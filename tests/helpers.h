@@ -34,6 +34,10 @@ enum class ShapeKind { Sphere, Torus, HollowSphere, Vessel, Blob };
 /// Exact signed distance of the axis-aligned box centre +- half (world units).
 double box_sdf(const Vec3& p, const Vec3& centre, const Vec3& half);
 
+/// A block 36 x 36 x 20 voxels with five parallel slots cut into its top, `width` voxels wide and 8 deep:
+/// narrow gaps whose walls a smoothing step pulls together.
+TestShape slotted_block(double h, double width);
+
 /// Sphere of `radius` at `centre` (world units). One component, genus 0.
 TestShape sphere_shape(double radius, const Vec3& centre = Vec3(0.0));
 /// Torus around the z axis: `major` radius of the tube's centre circle, `minor` tube radius. Genus 1.

@@ -5,6 +5,8 @@
 #include "vdb_isofit/improve.h"
 #include "vdb_isofit/decimate.h"
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/unfold.h"
+#include "vdb_isofit/volume.h"
 
 #include <catch2/catch.hpp>
 #include <openvdb/tools/Interpolation.h>
@@ -164,4 +166,42 @@ TEST_CASE("improve_base_mesh with an error guard keeps every face near the surfa
         worst = std::max(worst, std::abs(torus.sdf((m.points[t[0]] + m.points[t[1]] + m.points[t[2]]) / 3.0)));
     CHECK(worst <= 0.35);
     CHECK(st.minAngleMeanAfter >= st.minAngleMeanBefore);
+}
+
+TEST_CASE("improve_base_mesh makes no folded edge beyond maxFoldDegrees", "[improve]")
+{
+    // A fog block with slots 0.8 voxel wide: the improvement's edits there would fold edges (normals more
+    // than 120 degrees apart: measured 154-156 with the former check, against opposite normals only); no
+    // edit may add one (each edit's changed triangles are checked, also those a collapse's kept vertex
+    // moves without rewriting them), so there are never more than before (measured 0 and 0).
+    for (const double h : {0.005, 1.0, 3.7}) {
+        INFO("voxel size " << h);
+        const TestShape shape = slotted_block(h, 0.8);
+        const auto fog = make_fog_grid(shape, h);
+        const Volume vol = make_volume(fog, VolumeOptions{"", 500.0});
+        Mesh base = extract_base_mesh(*vol.phi);
+        DecimateOptions dopt;
+        dopt.voxelSize = h;
+        decimate(base, dopt);
+        auto folds = [](const Mesh& m) { return count_folded_edges(m, Adjacency::build(m), m.points, 120.0); };
+        const size_t before = folds(base);
+        Mesh strict = base, loose = base;
+        ImproveOptions io;
+        io.coverageBoundVoxels = 0.0; // the fold rule alone
+        const ImproveStats st = improve_base_mesh(strict, *vol.phi, io);
+        io.maxFoldDegrees = 154.16; // the former check: opposite normals only
+        improve_base_mesh(loose, *vol.phi, io);
+        const size_t after = folds(strict), former = folds(loose);
+        INFO("folded edges at 120 degrees: decimated " << before << ", improved " << after << ", with the former check "
+                                                       << former << "; " << st.collapses << " collapses");
+        CHECK(after <= before);
+        CHECK(former > after);
+        CHECK(st.collapses > 0);
+        REQUIRE_NOTHROW(require_valid(strict, "improve, fold rule", ValidateOptions{1e-12, 180.0, false}));
+    }
+    Mesh m = extract_base_mesh(*make_level_set_grid(standard_shape(ShapeKind::Sphere, 16, 1.0), 1.0));
+    ImproveOptions bad;
+    bad.maxFoldDegrees = 90.0;
+    CHECK_THROWS_AS(improve_base_mesh(m, *make_level_set_grid(standard_shape(ShapeKind::Sphere, 16, 1.0), 1.0), bad),
+                    OptionError);
 }

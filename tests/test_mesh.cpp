@@ -314,3 +314,46 @@ TEST_CASE("mesh_stats on meshes with known shape", "[mesh]")
         CHECK(mesh_stats(Mesh()).triangles == 0);
     }
 }
+
+TEST_CASE("undo_folds takes back exactly the moves that fold an edge", "[mesh]")
+{
+    const Mesh m = octahedron(); // dihedral 109.5 degrees: normals 70.5 degrees apart, nothing folded
+    const Adjacency adj = Adjacency::build(m);
+    int top = -1;
+    for (size_t v = 0; v < m.vertexCount(); ++v)
+        if (m.points[v][2] > 0.5) top = int(v);
+    REQUIRE(top >= 0);
+    const std::vector<Vec3> before = m.points;
+    // Top vertex pulled down to z = 0.05: the four equator edges fold (normals 121 degrees apart).
+    std::vector<Vec3> P = before;
+    P[top] = Vec3(0, 0, 0.05);
+    CHECK(undo_folds(m, adj, P, before, 150.0) == 0); // not folded at 150
+    CHECK(P[top] == Vec3(0, 0, 0.05));
+    CHECK(undo_folds(m, adj, P, before, 120.0) == 1);
+    CHECK(P == before);
+    // Down to z = 0.5 only: normals 90 degrees apart, kept.
+    P[top] = Vec3(0, 0, 0.5);
+    CHECK(undo_folds(m, adj, P, before, 120.0) == 0);
+    CHECK(P[top] == Vec3(0, 0, 0.5));
+    // A fold that was there before is not the move's: kept (the fold repair's business).
+    std::vector<Vec3> foldedBefore = before;
+    foldedBefore[top] = Vec3(0, 0, 0.05);
+    P = foldedBefore;
+    P[top] = Vec3(0, 0, 0.04);
+    CHECK(undo_folds(m, adj, P, foldedBefore, 120.0) == 0);
+    CHECK(P[top] == Vec3(0, 0, 0.04));
+    // Every moved vertex of a folded edge's two triangles goes back (the bottom vertex's slide alone
+    // folds nothing, but it is a corner of the equator edges' lower triangles).
+    int bottom = -1;
+    for (size_t v = 0; v < m.vertexCount(); ++v)
+        if (m.points[v][2] < -0.5) bottom = int(v);
+    P = before;
+    P[bottom] = Vec3(0.1, 0, -1.0);
+    CHECK(undo_folds(m, adj, P, before, 120.0) == 0);
+    P[top] = Vec3(0, 0, 0.05);
+    CHECK(undo_folds(m, adj, P, before, 120.0) == 2);
+    CHECK(P == before);
+    // another mesh's adjacency is a bug
+    const Mesh c = cube();
+    CHECK_THROWS_AS(undo_folds(c, Adjacency::build(c), P, before, 120.0), InternalError);
+}

@@ -156,7 +156,7 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
 {
     // Noise makes the trilinear S^0 bumpy below the voxel scale; projecting onto it folds triangles over
     // (MRI brain: 263 folded edges). FitOptions::undoFlips (default) takes those moves back at level 0.
-    // Noise +-400 on a 1000 step: measured 21 folded edges without, 2 with.
+    // Noise +-400 on a 1000 step: measured 2 folded edges (validate()) without, 0 with.
     const Volume vol = noisy_sphere(20.0, 400.0);
     ExtractOptions o;
     o.path = FitPath::Paper; // the paper path's level-0 undo (Auto may take the topology path)
@@ -166,6 +166,9 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
     // without the undo when guarded, 21 unguarded), which would hide what the undo does.
     o.improve.coverageBoundVoxels = 0.0;
     o.fit.coverageBoundVoxels = 0.0;
+    // and with the base stages' former fold check (opposite normals only, ~154 degrees): under the 120
+    // degrees of ImproveOptions/DecimateOptions::maxFoldDegrees this base has no fold left for the fit
+    o.improve.maxFoldDegrees = o.decimate.maxFoldDegrees = 154.16;
     ExtractOptions without = o;
     without.fit.undoFlips = false;
     const FitResult with = extract(vol, o), old = extract(vol, without);

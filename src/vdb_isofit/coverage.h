@@ -41,6 +41,10 @@ struct CoverageStats
     double seconds = 0.0;
 };
 
+/// Bucket size of the CrossingIndex the pipeline's guards use, world units: 2 voxels (a star and its bound
+/// span 2-4).
+inline double crossing_cell(double voxelSize) { return 2.0 * voxelSize; }
+
 /// The crossings bucketed by voxel, for the local test of an edit (CoverageGuard). Immutable after build.
 class CrossingIndex
 {

@@ -26,6 +26,8 @@ DecimateStats decimate(Mesh& mesh, const DecimateOptions& opt)
         throw OptionError("decimate: alpha and voxelSize must be positive; pass e.g. --alpha 0.5");
     if (!(opt.maxNormalChangeDegrees > 0 && opt.maxNormalChangeDegrees <= 180))
         throw OptionError("decimate: maxNormalChangeDegrees must be in (0, 180]");
+    if (!(opt.maxFoldDegrees > 90 && opt.maxFoldDegrees <= 180))
+        throw OptionError("decimate: maxFoldDegrees must be in (90, 180]");
     DecimateStats st;
     st.trianglesBefore = mesh.triangleCount();
     st.verticesBefore = mesh.vertexCount();
@@ -34,6 +36,7 @@ DecimateStats decimate(Mesh& mesh, const DecimateOptions& opt)
     const double thr = opt.alpha * opt.voxelSize;
     const double minArea = opt.minAreaVoxels2 * opt.voxelSize * opt.voxelSize;
     const double cosTurn = std::cos(opt.maxNormalChangeDegrees * kPi / 180.0);
+    const double cosFold = std::cos(opt.maxFoldDegrees * kPi / 180.0);
 
     // Pass 1: triangles with three short edges -> one vertex at the barycentre. Smallest perimeter first.
     {
@@ -58,7 +61,7 @@ DecimateStats decimate(Mesh& mesh, const DecimateOptions& opt)
             bool ok = true;
             for (int k = 0; k < 3 && ok; ++k)
                 if (tri[k] != keep) ok = ed.collapse(keep, tri[k], bary);
-            if (ok && ed.checkTouched(minArea, cosTurn)) {
+            if (ok && ed.checkTouched(minArea, cosTurn, cosFold)) {
                 ed.commit();
                 ++st.pass1Collapses;
             } else {
@@ -99,7 +102,7 @@ DecimateStats decimate(Mesh& mesh, const DecimateOptions& opt)
             }
             ed.begin();
             bool ok = ed.collapse(u, v, 0.5 * (ed.points[u] + ed.points[v]));
-            if (ok && ed.checkTouched(minArea, cosTurn)) {
+            if (ok && ed.checkTouched(minArea, cosTurn, cosFold)) {
                 ed.commit();
                 ++st.pass2Collapses;
                 pushEdgesOf(u);

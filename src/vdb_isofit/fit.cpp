@@ -55,8 +55,9 @@ ProjectOptions on_surface_projection(const FitOptions& o)
 /// single-level run the base mesh lies on S^0), so every projection here searches the short distance;
 /// otherwise (the first fit at a level, from the coarser level's surface) the first projection searches the
 /// full bound. Projections after a relaxation step always search the short distance (the vertex was on S^l).
+/// `undoFolds`: moves that fold an edge go back too (undo_folds(); single-level runs, see fit_hierarchy).
 ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls,
-                        bool onLevel, const CoverageGuard* guard)
+                        bool onLevel, const CoverageGuard* guard, bool undoFolds)
 {
     const Mesh& mesh = h.mesh();
     const Adjacency adj = Adjacency::build(mesh);
@@ -64,7 +65,10 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     std::vector<Vec3> before;
     if (o.undoFlips && f.level == 0) before = h.points();
     ProjectStats first = project(mesh, adj, f, h.points(), onLevel ? near : o.projection);
-    if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
+    if (o.undoFlips && f.level == 0) {
+        undo_flips_at_level0(mesh, h.points(), before, f);
+        if (undoFolds) undo_folds(mesh, adj, h.points(), before, o.unfold.foldAngleDegrees);
+    }
     ls.meanMove = first.meanMove;
     ls.maxMove = first.maxMove;
     ProjectStats last = first;
@@ -85,7 +89,10 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
         // resolves (measured in the other order, with an undo after the fold repair as well: the outputs
         // kept folded edges, MRI brain 52, wm_tracts 150; in this order and without it, 0 and 2).
         if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
-        if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
+        if (o.undoFlips && f.level == 0) {
+            undo_flips_at_level0(mesh, h.points(), before, f);
+            if (undoFolds) undo_folds(mesh, adj, h.points(), before, o.unfold.foldAngleDegrees);
+        }
         ++ls.rounds;
     }
     ls.projectionFailures = last.failed;
@@ -96,7 +103,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
 /// an adaptive pass only that neighbourhood changed, so the rest of the mesh is left as it is (and the cost
 /// follows the refined area, not the mesh size).
 void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOptions& o, LevelStats& ls,
-                  const CoverageGuard* guard)
+                  const CoverageGuard* guard, bool undoFolds)
 {
     const Mesh& mesh = h.mesh();
     // Only the rings of that neighbourhood are needed: first those of the new vertices (to find their
@@ -114,6 +121,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         if (!fixed[v]) subset.push_back(int(v));
     if (subset.empty()) return;
     const Adjacency adj = Adjacency::build(mesh, subset);
+    std::optional<Adjacency> fullAdj;
     std::vector<Vec3> before;
     std::vector<int> failed;
     for (int r = 0; r < rounds; ++r) {
@@ -122,7 +130,13 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         const ProjectStats p = project(mesh, adj, f, h.points(), on_surface_projection(o), &subset, &failed);
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
         if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
-        if (o.undoFlips && f.level == 0) undo_flips_at_level0(mesh, h.points(), before, f);
+        if (o.undoFlips && f.level == 0) {
+            undo_flips_at_level0(mesh, h.points(), before, f);
+            if (undoFolds) {
+                if (!fullAdj) fullAdj = Adjacency::build(mesh); // (adj holds the neighbourhood's rings only)
+                undo_folds(mesh, *fullAdj, h.points(), before, o.unfold.foldAngleDegrees);
+            }
+        }
         ls.projectionFailures = p.failed;
         ++ls.rounds;
     }
@@ -184,7 +198,8 @@ double epsilon_world(const FitOptions& o, double h0)
     return o.epsilon > 0.0 ? o.epsilon : o.epsilonVoxels * h0;
 }
 
-void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const FitOptions& o, FitStats& stats)
+void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const FitOptions& o, FitStats& stats,
+                   const CrossingIndex* given)
 {
     check_options(o);
     if (levels.empty()) throw InternalError("fit_hierarchy: no levels (a bug)");
@@ -204,11 +219,16 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     std::optional<CrossingIndex> crossingIndex;
     std::optional<CoverageGuard> coverageGuard;
     if (o.coverageBoundVoxels > 0 && L == 0) {
-        crossings = surface_crossings(levels[0], &outward);
-        crossingIndex.emplace(crossings, outward, 2.0 * h0); // buckets of 2 voxels: a star and its bound span 2-4
-        coverageGuard.emplace(*crossingIndex, o.coverageBoundVoxels * h0);
+        if (!given) {
+            crossings = surface_crossings(levels[0], &outward);
+            crossingIndex.emplace(crossings, outward, crossing_cell(h0));
+        }
+        coverageGuard.emplace(given ? *given : *crossingIndex, o.coverageBoundVoxels * h0);
     }
     const CoverageGuard* guard = coverageGuard ? &*coverageGuard : nullptr;
+    // Moves that fold an edge are undone on single-level runs only (FitOptions::undoFlips): coming down
+    // the 256^3 vessel's 5 levels the undo left 2 vertices off S^0 and a face 1.10 voxels off.
+    const bool undoFolds = o.undoFlips && L == 0;
 
     auto refine_options = [&](int l, bool uniform) {
         RefineOptions ro;
@@ -232,7 +252,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.trianglesIn = h.mesh().triangleCount();
         // The first fit at a level starts from the coarser level's surface, except in a single-level run,
         // whose base mesh was made on S^0 (pulled onto it by the base improvement).
-        fit_rounds(h, f, o.roundsPerLevel, o, ls, L == 0, guard);
+        fit_rounds(h, f, o.roundsPerLevel, o, ls, L == 0, guard, undoFolds);
 
         if (l == 0) {
             // Uniform steps the coarse levels did not supply (e.g. a two-level pyramid of a thin object):
@@ -254,7 +274,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
                 ls.level = 0;
                 ls.voxelSize = f.voxelSize;
                 ls.trianglesIn = h.mesh().triangleCount();
-                fit_rounds(h, f, o.roundsAfterRefine, o, ls, true, guard);
+                fit_rounds(h, f, o.roundsAfterRefine, o, ls, true, guard, undoFolds);
             }
         }
         const bool uniform = l >= 1 && o.uniformCoarseLevels;
@@ -309,7 +329,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.level = 0;
         ls.voxelSize = f0.voxelSize;
         ls.trianglesIn = h.mesh().triangleCount();
-        local_rounds(h, f0, o.roundsAfterRefine, o, ls, guard);
+        local_rounds(h, f0, o.roundsAfterRefine, o, ls, guard, undoFolds);
         RefineOptions ro = refine_options(0, false);
         // Stop before the triangle limit: a marked triangle becomes at most 4 (plus balance and closure).
         RefineStats ms;
@@ -367,7 +387,7 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
     fin.level = 0;
     fin.voxelSize = f0.voxelSize;
     fin.trianglesIn = h.mesh().triangleCount();
-    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin, true, guard);
+    const ProjectStats last = fit_rounds(h, f0, o.roundsAfterRefine, o, fin, true, guard, undoFolds);
     if (o.unfold.maxPasses > 0) {
         const UnfoldStats us = unfold(h.mesh(), h.points(), f0, o.unfold, guard);
         stats.foldedEdgesBeforeRepair = us.foldedBefore;
@@ -539,7 +559,8 @@ void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStar
 
 /// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
 FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                        const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0)
+                        const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
+                        const std::vector<Vec3>& outward0)
 {
     FitResult res = start_result(volume, pyr);
     FitStats& st = res.stats;
@@ -555,6 +576,12 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         throw NoSurfaceError("the iso-surface is empty at the coarsest level " + std::to_string(L) +
                              " (try fewer --levels or another --iso)");
     st.baseTrianglesRaw = base.triangleCount();
+
+    // A one-level run's base is level 0's marching cubes: its improvement and fit are held to S^0's
+    // crossings (coverage.h), indexed once for both.
+    const bool guarded = L == 0 && (o.improve.coverageBoundVoxels > 0 || o.fit.coverageBoundVoxels > 0);
+    std::optional<CrossingIndex> index;
+    if (guarded) index.emplace(crossings0, outward0, crossing_cell(fields[0].voxelSize));
 
     t0 = Clock::now();
     DecimateOptions dopt = o.decimate;
@@ -601,7 +628,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         // dilated approximation the fit refines away from (guarding it changed the 256^3 vessel's 5-level
         // base so that its fit failed 15 projections).
         if (L > 0) io.coverageBoundVoxels = 0.0;
-        const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io);
+        const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io, guarded ? &*index : nullptr);
         st.secondsImprove = seconds_since(t0);
         std::ostringstream s;
         s << "base mesh improvement: " << is.flips << " flips, " << is.splits << " splits, " << is.collapses
@@ -647,7 +674,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         st.epsilonVoxels = st.epsilonWorld / fields[0].voxelSize;
         st.stopReason = "coarsened base mesh, not fitted (guardedFit off)";
     } else {
-        fit_hierarchy(h, fields, fob, st);
+        fit_hierarchy(h, fields, fob, st, guarded ? &*index : nullptr);
     }
     st.secondsFit = seconds_since(t0);
 
@@ -770,7 +797,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");
     // phi^0's crossings, for the two-sided measure of every path's output (measure_output)
-    const std::vector<Vec3> crossings0 = surface_crossings(fields[0]);
+    std::vector<Vec3> outward0;
+    const std::vector<Vec3> crossings0 = surface_crossings(fields[0], &outward0);
     auto topology = [&](const std::string& why) {
         say(o.fit, "path: topology (" + why + ")");
         FitResult r = extract_topology(volume, pyr, fields, o, tStart, crossings0);
@@ -778,7 +806,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         return r;
     };
     if (o.path == FitPath::Topology) return topology("asked for");
-    FitResult paper = extract_paper(volume, pyr, fields, o, tStart, crossings0);
+    FitResult paper = extract_paper(volume, pyr, fields, o, tStart, crossings0, outward0);
     if (o.path == FitPath::Paper) {
         paper.stats.pathReason = "asked for";
         return paper;
@@ -837,7 +865,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
                                                         " missed S^0");
         const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
         say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (" + why.str() + ")");
-        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart, crossings0);
+        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart, crossings0, outward0);
     };
     auto retry_for = [&](const FitStats& s) {
         return pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(s) &&

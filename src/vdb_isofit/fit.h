@@ -72,6 +72,10 @@ struct FitOptions
     /// 0.0433% of the diagonal; the synthetic cases are unchanged (none flips at level 0). Not at the
     /// coarse levels: there the mesh must be free to turn over while it follows a new surface (measured on
     /// the 256^3 vessel with undo at every level: max error 19 voxels, 247 folded edges).
+    /// On a single-level run, so are the moves that fold an edge that was not folded (its normals more than
+    /// unfold.foldAngleDegrees apart; undo_folds(), mesh.h): the fold repair at
+    /// the end then has fewer folds to move vertices for, and its moves cost shape and coverage (measured on
+    /// the MRI brain with the improvement's maxFoldDegrees, see docs/BENCHMARKS.md, session 12).
     bool undoFlips = true;
     ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
     /// Vertices that already lie on S^l (after a relaxation step, or again after a refinement at the same
@@ -282,8 +286,10 @@ FitResult extract(const Volume& volume, const Pyramid& pyramid, const std::vecto
 /// With a single level, it fits at level 0 only (projection, rounds, adaptive refinement).
 /// Fills stats.perLevel, adaptiveRoundsDone, stopReason, projectionFailures, epsilon*.
 /// Throws OptionError on bad options, InternalError if a mutation breaks the mesh.
+/// `crossings` (optional): level 0's crossings already indexed, for the coverage guard of a one-level fit
+/// (FitOptions::coverageBoundVoxels); computed here when needed and not given.
 void fit_hierarchy(Hierarchy& hierarchy, const std::vector<LevelField>& levels, const FitOptions& options,
-                   FitStats& stats);
+                   FitStats& stats, const CrossingIndex* crossings = nullptr);
 
 /// Measure the output against level 0 (error, quality and topology fields of `stats`); boundVoxels (voxels
 /// of level 0, > 0) sets ErrorStats::areaShareAboveBound and the coverage bound. `crossings`: level 0's

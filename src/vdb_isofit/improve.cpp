@@ -48,16 +48,16 @@ void move_reads(const MeshEditor& ed, int v, std::vector<int>& out)
 
 /// Verdict on moving v from pos(v) to `to`, the other vertices at pos(w): kMoveFolds when one of v's
 /// triangles would degenerate (area below minArea), turn its normal beyond acos(cosTurn) or fold against a
-/// neighbour across one of its edges; kMoveFarFromSurface when, with maxErr > 0, a face sample of v's fan
-/// would lie farther than maxErr (world units) from {phi = 0}; kMoveUncovers when `guard` is given and the
+/// neighbour across one of its edges (normals' cosine below cosFold); kMoveFarFromSurface when, with
+/// maxErr > 0, a face sample of v's fan would lie farther than maxErr (world units) from {phi = 0}; kMoveUncovers when `guard` is given and the
 /// move would leave a crossing it covered uncovered (coverage.h); else kMoveOk. Reads only the positions of
 /// move_reads(v). Thread-safe given its own puller.
 /// `across[t][k]`: the triangle across edge (tri[k], tri[k+1]) of triangle t, -1 when the edge has no twin
 /// (built once per round before smoothing: moves change no connectivity).
 template<typename Pos>
 signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int, 3>>& across, int v, const Vec3& to,
-                         const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double maxErr,
-                         const CoverageGuard* guard)
+                         const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double cosFold,
+                         double maxErr, const CoverageGuard* guard)
 {
     const Vec3& from = pos(v);
     auto at = [&](int w, bool moved) -> const Vec3& { return w == v ? (moved ? to : from) : pos(w); };
@@ -74,7 +74,7 @@ signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int,
             const int t1 = across[t][k];
             if (t1 < 0) return kMoveFolds;
             const Vec3 m = normal(t1, true);
-            if (n.dot(m) < -0.9 * nl * m.length()) return kMoveFolds;
+            if (n.dot(m) < cosFold * nl * m.length()) return kMoveFolds;
         }
     }
     if (maxErr > 0)
@@ -143,15 +143,17 @@ std::vector<Vec3> pulled_midpoints(const MeshEditor& ed, const std::vector<std::
 
 } // namespace
 
-ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const ImproveOptions& opt)
+ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const ImproveOptions& opt,
+                               const CrossingIndex* given)
 {
     const auto start = std::chrono::steady_clock::now();
     if (opt.rounds < 0 || opt.smoothingIterations < 0 || opt.newtonSteps < 0 || !(opt.targetEdgeVoxels > 0) ||
         !(opt.maxErrorVoxels >= 0) || !(opt.coverageBoundVoxels >= 0) ||
-        !(opt.smoothingDamping > 0 && opt.smoothingDamping <= 1))
+        !(opt.smoothingDamping > 0 && opt.smoothingDamping <= 1) ||
+        !(opt.maxFoldDegrees > 90 && opt.maxFoldDegrees <= 180))
         throw OptionError("improve_base_mesh: rounds, smoothingIterations, newtonSteps must be >= 0, "
-                          "targetEdgeVoxels > 0, maxErrorVoxels and coverageBoundVoxels >= 0 and "
-                          "smoothingDamping in (0, 1]");
+                          "targetEdgeVoxels > 0, maxErrorVoxels and coverageBoundVoxels >= 0, "
+                          "smoothingDamping in (0, 1] and maxFoldDegrees in (90, 180]");
     if (!phi.transform().isLinear() || !phi.hasUniformVoxels())
         throw InputError("improve_base_mesh: phi needs a linear transform with uniform voxels; "
                          "resample the grid to cubic voxels");
@@ -169,6 +171,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
     const double target = opt.targetEdgeVoxels * vs;
     const double minArea = opt.minAreaVoxels2 * vs * vs;
     const double cosTurn = std::cos(opt.maxNormalChangeDegrees * kPi / 180.0);
+    const double cosFold = std::cos(opt.maxFoldDegrees * kPi / 180.0);
     const double cosFlip = std::cos(opt.maxFlipDihedralDegrees * kPi / 180.0);
     const double maxErr = opt.maxErrorVoxels * vs;
     // coverage guard: the crossings an edit's triangles covered stay covered (coverage.h)
@@ -177,9 +180,11 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
     std::optional<CrossingIndex> crossingIndex;
     std::optional<CoverageGuard> guard;
     if (opt.coverageBoundVoxels > 0) {
-        crossings = surface_crossings(phi, &outward);
-        crossingIndex.emplace(crossings, outward, 2.0 * vs);
-        guard.emplace(*crossingIndex, opt.coverageBoundVoxels * vs);
+        if (!given) {
+            crossings = surface_crossings(phi, &outward);
+            crossingIndex.emplace(crossings, outward, crossing_cell(vs));
+        }
+        guard.emplace(given ? *given : *crossingIndex, opt.coverageBoundVoxels * vs);
     }
     // An edit's check: remember() its triangles before, then kept() compares them with the ones after.
     std::vector<CoverageGuard::Corners> fanBefore, fanAfter;
@@ -250,7 +255,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 const Vec3& m = splitAt[i];
                 const int mv = ed.split(u, v, m);
                 // (the pulled midpoint can leave the plane of a gap's bottom)
-                if (mv >= 0 && kept(ed.vertTris[mv]) && ed.checkTouched(minArea, cosTurn) && fanNear(mv)) {
+                if (mv >= 0 && kept(ed.vertTris[mv]) && ed.checkTouched(minArea, cosTurn, cosFold) && fanNear(mv)) {
                     ed.commit();
                     ++st.splits;
                     ++changed;
@@ -290,7 +295,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     remember(fans);
                 }
                 ed.begin();
-                if (ed.collapse(u, v, m) && kept(ed.vertTris[u]) && ed.checkTouched(minArea, cosTurn) && fanNear(u)) {
+                if (ed.collapse(u, v, m) && kept(ed.vertTris[u]) && ed.checkTouched(minArea, cosTurn, cosFold) && fanNear(u)) {
                     moved[u] = 1;
                     ed.commit();
                     ++st.collapses;
@@ -330,7 +335,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 remember({t0, t1});
                 ed.begin();
                 // (a flip's diagonal can span a narrow gap's walls)
-                if (ed.flip(u, v) && kept({t0, t1}) && ed.checkTouched(minArea, cosTurn) &&
+                if (ed.flip(u, v) && kept({t0, t1}) && ed.checkTouched(minArea, cosTurn, cosFold) &&
                     (maxErr <= 0 || (triangle_near_surface(puller, ed, t0, maxErr) &&
                                      triangle_near_surface(puller, ed, t1, maxErr)))) {
                     ed.commit();
@@ -402,7 +407,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                         if (!movable(v)) continue;
                         const int vi = int(v);
                         verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
-                                                  pl, minArea, cosTurn, maxErr, smoothGuard);
+                                                  pl, minArea, cosTurn, cosFold, maxErr, smoothGuard);
                     }
                 });
             }
@@ -411,7 +416,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 if (!movable(v)) continue;
                 const int vi = int(v);
                 const int r = recheck[v] ? move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
-                                                        puller, minArea, cosTurn, maxErr, smoothGuard)
+                                                        puller, minArea, cosTurn, cosFold, maxErr, smoothGuard)
                                          : verdict[v];
                 if (r == kMoveOk) {
                     ed.points[v] = next[v];

@@ -4,6 +4,7 @@
 /// length, valence-lowering edge flips and tangential smoothing, each vertex pulled back onto the coarse
 /// iso-surface. Takes and returns a closed, manifold, consistently oriented mesh (see mesh.h).
 
+#include "vdb_isofit/coverage.h"
 #include "vdb_isofit/mesh.h"
 
 #include <openvdb/openvdb.h>
@@ -25,6 +26,12 @@ struct ImproveOptions
     double smoothingDamping = 0.5;        ///< fraction of the tangential move applied per step (0..1]
     int newtonSteps = 4;                  ///< pull-back steps p -= phi g/|g|^2 after smoothing; >= 0
     double maxNormalChangeDegrees = 60.0; ///< a flip/collapse/move may turn a normal by at most this (0..180)
+    /// no flip, split, collapse or move leaves an edge of a changed triangle folded: its two normals more
+    /// than this apart, degrees (90..180]; the fit's fold repair counts at the same 120 (UnfoldOptions).
+    /// Measured on the MRI brain's one-level base (was ~154, a check against opposite normals only): 2215
+    /// -> 46 folded edges at 120 degrees, and the fit's fold repair had 32 to move vertices for instead of
+    /// 2166 (its moves had cost shape and coverage: see fit.h, undoFlips, and docs/BENCHMARKS.md)
+    double maxFoldDegrees = 120.0;
     double minAreaVoxels2 = 1e-6;         ///< triangles below this area (voxels^2) are degenerate
     /// > 0: a flip, split, collapse or smoothing move is also refused when a face sample of a changed
     /// triangle would be farther than this from {phi = 0} (first-order |phi|/|grad phi|, voxels), so a
@@ -79,7 +86,9 @@ struct ImproveStats
 /// With coverageBoundVoxels > 0 every edit is also held to the crossings of {phi = 0} it covered (coverage.h):
 /// a base made at full resolution keeps its narrow gaps. Cost O(rounds * triangles), about twice that with
 /// the coverage guard (MRI brain, 283k triangles: 3.7 -> 7-8 s on 2 cores).
+/// `crossings` (optional): phi's crossings already indexed (surface_crossings(phi) with their outward axes);
+/// computed here when the guard is on and none are given.
 ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi,
-                               const ImproveOptions& options = {});
+                               const ImproveOptions& options = {}, const CrossingIndex* crossings = nullptr);
 
 } // namespace vdb_isofit

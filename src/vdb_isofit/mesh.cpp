@@ -554,4 +554,60 @@ size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3
     return restored;
 }
 
+size_t undo_folds(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& P, const std::vector<Vec3>& before,
+                  double foldAngleDegrees)
+{
+    const size_t n = P.size();
+    if (adj.offset.size() != n + 1) throw InternalError("undo_folds: adjacency of another mesh (a bug)");
+    const double cosFold = std::cos(foldAngleDegrees * M_PI / 180.0);
+    auto folded = [&](const std::vector<Vec3>& X, int t0, int t1) {
+        const Tri &a = mesh.triangles[t0], &b = mesh.triangles[t1];
+        const Vec3 na = (X[a[1]] - X[a[0]]).cross(X[a[2]] - X[a[0]]);
+        const Vec3 nb = (X[b[1]] - X[b[0]]).cross(X[b[2]] - X[b[0]]);
+        return na.dot(nb) < cosFold * na.length() * nb.length();
+    };
+    // The edges (v, ring[k]) with v the lower end, between faces ringFaces[k] and ringFaces[k - 1]; one
+    // that moves made a fold calls for its triangles' vertices back.
+    auto newFold = [&](int v, int k) {
+        const int s = adj.offset[v], K = adj.offset[v + 1] - s;
+        const int w = adj.ring[s + k];
+        if (w < v) return false;
+        const int t0 = adj.ringFaces[s + k], t1 = adj.ringFaces[s + (k + K - 1) % K];
+        bool moved = false;
+        for (int t : {t0, t1})
+            for (int x : mesh.triangles[t]) moved = moved || P[x] != before[x];
+        return moved && folded(P, t0, t1) && !folded(before, t0, t1);
+    };
+    size_t restored = 0;
+    std::vector<unsigned char> mark(n);
+    for (int it = 0; it < 20; ++it) {
+        std::fill(mark.begin(), mark.end(), 0);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t v = r.begin(); v != r.end(); ++v)
+                for (int k = 0; k < adj.offset[v + 1] - adj.offset[v]; ++k)
+                    if (newFold(int(v), k)) {
+                        mark[v] = 1;
+                        break;
+                    }
+        });
+        size_t now = 0;
+        for (size_t v = 0; v < n; ++v) {
+            if (!mark[v]) continue;
+            const int s = adj.offset[v], K = adj.offset[v + 1] - s;
+            for (int k = 0; k < K; ++k) {
+                if (!newFold(int(v), k)) continue;
+                for (int t : {adj.ringFaces[s + k], adj.ringFaces[s + (k + K - 1) % K]})
+                    for (int x : mesh.triangles[t])
+                        if (P[x] != before[x]) {
+                            P[x] = before[x];
+                            ++now;
+                        }
+            }
+        }
+        restored += now;
+        if (now == 0) break;
+    }
+    return restored;
+}
+
 } // namespace vdb_isofit

@@ -140,4 +140,13 @@ MeshStats mesh_stats(const Mesh& mesh);
 size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
                   const std::vector<unsigned char>* mayTurn = nullptr);
 
+/// Undo the moves that folded an edge: every edge whose two triangles' normals are now more than
+/// foldAngleDegrees apart, and were not with the positions `before`, gets the four vertices of its two
+/// triangles back to `before`, repeated until none is left (an edge folded before may stay so: this keeps
+/// moves from making folds, the fold repair of unfold.h takes out old ones). Returns the vertices restored.
+/// `adj` must be the full adjacency of `mesh`. The test is parallel, the restoring serial in vertex order:
+/// deterministic. Cost O(edges) per repetition.
+size_t undo_folds(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& points, const std::vector<Vec3>& before,
+                  double foldAngleDegrees);
+
 } // namespace vdb_isofit

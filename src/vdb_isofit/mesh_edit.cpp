@@ -137,7 +137,7 @@ bool MeshEditor::fanOk(int v) const
     return steps == n;
 }
 
-bool MeshEditor::checkTouched(double minArea, double cosMaxTurn) const
+bool MeshEditor::checkTouched(double minArea, double cosMaxTurn, double cosFold) const
 {
     std::vector<int> verts;
     auto addTriVerts = [&](int t) {
@@ -186,17 +186,35 @@ bool MeshEditor::checkTouched(double minArea, double cosMaxTurn) const
                     if (oldTris[i].first == e.second) parent = &oldTris[i].second;
         if (!checkTri(int(t), parent)) return false;
     }
-    // no folds: the turn of every touched triangle is bounded, and in addition no edge of a touched
-    // triangle may become a near-fold (adjacent normals opposite).
-    for (size_t i = 0; i < oldTris.size(); ++i) {
-        const int t = oldTris[i].first;
-        if (!triAlive[t]) continue;
+    // no folds: the turn of every touched triangle is bounded, and in addition no edge of a touched or new
+    // triangle may be a fold (adjacent normals beyond cosFold)
+    auto foldFree = [&](int t) {
+        if (!triAlive[t]) return true;
         const Vec3 n = normal(t);
         for (int k = 0; k < 3; ++k) {
             int t0, t1;
             if (!edgeTriangles(tris[t][k], tris[t][(k + 1) % 3], t0, t1)) return false;
-            const Vec3 m = normal(t1);
-            if (n.dot(m) < -0.9 * n.length() * m.length()) return false;
+            const Vec3 m = normal(t0 == t ? t1 : t0);
+            if (n.dot(m) < cosFold * n.length() * m.length()) return false;
+        }
+        return true;
+    };
+    for (size_t i = 0; i < oldTris.size(); ++i)
+        if (!foldFree(oldTris[i].first)) return false;
+    for (size_t t = trisSizeAtBegin; t < tris.size(); ++t)
+        if (!foldFree(int(t))) return false;
+    // The triangles a moved vertex keeps without being rewritten (a collapse's kept vertex takes the
+    // midpoint): their shape changed too (unchecked, they let the base improvement fold the slotted block
+    // of test_improve.cpp: 0 folded edges at 120 degrees after the decimation, 24 after).
+    for (const auto& e : oldPoints) {
+        const int v = e.first;
+        if (!vertAlive[v] || points[v] == e.second) continue;
+        for (int t : vertTris[v]) {
+            if (size_t(t) >= trisSizeAtBegin) continue; // new: checked above
+            bool rewritten = false;
+            for (const auto& o : oldTris) rewritten = rewritten || o.first == t;
+            if (rewritten) continue;                  // checked above against its journaled self
+            if (!checkTri(t, &tris[t]) || !foldFree(t)) return false;
         }
     }
     return true;

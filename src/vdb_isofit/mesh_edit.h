@@ -60,9 +60,11 @@ public:
     void begin();
     void commit();
     void rollback();
-    /// Check the touched vertices' fans and the touched triangles' shape; minArea in world units^2,
-    /// cosMaxTurn: cosine of the largest allowed normal turn of a touched triangle.
-    bool checkTouched(double minArea, double cosMaxTurn) const;
+    /// Check the touched vertices' fans and the shape of every triangle the edit changed (rewritten, new, or
+    /// moved with one of its vertices); minArea in world units^2, cosMaxTurn: cosine of the largest allowed
+    /// normal turn of such a triangle; cosFold: none of its edges may have a dihedral whose normals' cosine
+    /// is below this (a fold; -0.9: ~154 deg).
+    bool checkTouched(double minArea, double cosMaxTurn, double cosFold = -0.9) const;
 
     Vec3 normal(int t) const;   ///< unnormalized (twice the area)
     Mesh toMesh() const;        ///< compact: drop dead vertices and triangles (order kept)
