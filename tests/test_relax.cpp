@@ -3,6 +3,7 @@
 #include "fit_fixtures.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/hierarchy.h"
 #include "vdb_isofit/relax.h"
 
 #include <catch2/catch.hpp>
@@ -113,4 +114,115 @@ TEST_CASE("relaxation options are checked", "[relax]")
     o = {};
     o.iterations = 0;
     CHECK_THROWS_AS(relax(m, o), OptionError);
+    o = {};
+    o.shapeSteps = -1;
+    CHECK_THROWS_AS(relax(m, o), OptionError);
+}
+
+namespace {
+/// Smallest angle of triangle t, degrees.
+double min_angle(const Mesh& m, const Tri& t)
+{
+    double best = 180.0;
+    for (int k = 0; k < 3; ++k) {
+        const Vec3 a = m.points[t[(k + 1) % 3]] - m.points[t[k]], b = m.points[t[(k + 2) % 3]] - m.points[t[k]];
+        const double c = a.dot(b) / std::sqrt(a.lengthSqr() * b.lengthSqr());
+        best = std::min(best, std::acos(std::max(-1.0, std::min(1.0, c))) * 180.0 / 3.14159265358979);
+    }
+    return best;
+}
+
+struct AngleSummary
+{
+    double greenMin = 180.0, greenMean = 0.0, allMin = 180.0, allMean = 0.0;
+    size_t greens = 0, turned = 0;
+};
+
+/// A red-green refined sphere (the cap z > 0.4 r split twice, green closure around it), relaxed `rounds`
+/// times with `opt` and put back on the sphere after each round (the projection's role in the fit).
+AngleSummary relaxed_red_green_sphere(const RelaxOptions& opt, int rounds)
+{
+    const double r = 10.0;
+    Hierarchy h(icosphere(2, r));
+    for (int pass = 0; pass < 2; ++pass) {
+        std::vector<int> cap;
+        const Mesh& m = h.mesh();
+        for (size_t t = 0; t < m.triangles.size(); ++t) {
+            const Vec3 c = (m.points[m.triangles[t][0]] + m.points[m.triangles[t][1]] + m.points[m.triangles[t][2]]) / 3.0;
+            if (c.z() > 0.4 * r) cap.push_back(int(t));
+        }
+        h.split(cap);
+        for (Vec3& p : h.points()) p = p.unitSafe() * r;
+    }
+    const Mesh& m = h.mesh();
+    const Adjacency adj = Adjacency::build(m);
+    for (int k = 0; k < rounds; ++k) {
+        relax(m, adj, h.points(), opt);
+        for (Vec3& p : h.points()) p = p.unitSafe() * r;
+    }
+    AngleSummary s;
+    for (size_t t = 0; t < m.triangles.size(); ++t) {
+        const Tri& c = m.triangles[t];
+        const double a = min_angle(m, c);
+        const Vec3 n = (m.points[c[1]] - m.points[c[0]]).cross(m.points[c[2]] - m.points[c[0]]);
+        s.turned += n.dot(m.points[c[0]] + m.points[c[1]] + m.points[c[2]]) <= 0.0;
+        s.allMin = std::min(s.allMin, a);
+        s.allMean += a;
+        if (h.isGreen(int(t))) {
+            ++s.greens;
+            s.greenMin = std::min(s.greenMin, a);
+            s.greenMean += a;
+        }
+    }
+    s.allMean /= double(m.triangles.size());
+    s.greenMean /= double(std::max<size_t>(1, s.greens));
+    return s;
+}
+} // namespace
+
+TEST_CASE("shape steps even out a red-green mesh's closure triangles", "[relax]")
+{
+    // A bisected equilateral triangle is 30-60-90: the uniform Laplacian keeps the green closure near 30
+    // degrees; the mean-ratio steps even them out. Measured: 134 greens, smallest angle 32.2 -> 36.8 degrees,
+    // mean 39.0 -> 41.0; all triangles' mean 55.2 -> 56.5.
+    RelaxOptions eq6, shape;
+    shape.shapeSteps = 3;
+    const AngleSummary a = relaxed_red_green_sphere(eq6, 6), b = relaxed_red_green_sphere(shape, 6);
+    INFO("greens " << a.greens << ": smallest angle " << a.greenMin << " -> " << b.greenMin << ", mean " << a.greenMean
+                   << " -> " << b.greenMean << "; all: smallest " << a.allMin << " -> " << b.allMin << ", mean "
+                   << a.allMean << " -> " << b.allMean);
+    REQUIRE(a.greens > 20);
+    CHECK(a.greens == b.greens);
+    CHECK(a.turned == 0);
+    CHECK(b.turned == 0);
+    CHECK(b.greenMin > a.greenMin + 3.0);
+    CHECK(b.greenMean > a.greenMean + 1.5);
+    CHECK(b.allMin > a.allMin);
+    CHECK(b.allMean > a.allMean);
+}
+
+TEST_CASE("shape steps are the same for 1 and 2 threads and respect fixed vertices", "[relax]")
+{
+    Mesh a = jittered_sphere(4, 10.0, 0.3, 5), b = a;
+    RelaxOptions opt;
+    opt.shapeSteps = 3;
+    {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
+        relax(a, opt);
+    }
+    {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
+        relax(b, opt);
+    }
+    CHECK(a.points == b.points);
+    Mesh m = jittered_sphere(3, 10.0, 0.3, 6);
+    const Mesh before = m;
+    const Adjacency adj = Adjacency::build(m);
+    std::vector<unsigned char> fixed(m.vertexCount(), 0);
+    for (size_t v = 0; v < fixed.size(); v += 3) fixed[v] = 1;
+    const RelaxStats st = relax(m, adj, m.points, opt, &fixed);
+    CHECK(st.iterations == 4);
+    CHECK(st.maxDisplacement > 0.0);
+    for (size_t v = 0; v < fixed.size(); v += 3) CHECK(m.points[v] == before.points[v]);
+    require_valid(m, "after shape steps");
 }

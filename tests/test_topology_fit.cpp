@@ -325,6 +325,10 @@ TEST_CASE("Auto: the paper path on one level fewer reaching S^0 within budget en
     // coarsest fills the bowl (measured at voxel 1: max error 2.46 voxels, 83 failed projections); on 5
     // levels the paper path reaches S^0 (0.11 voxels) with 69k triangles, under the topology path's budget
     // (25% of MC's 320k), so the topology path, which costs ten to twenty paper fits, does not run.
+    // Eq. 6 relaxation alone: with the shape steps (relax.h) the 6-level fit reaches S^0 too (measured at
+    // voxel 1: 0.23 voxels, 0 failed), and this case is about the search, not the relaxation.
+    ExtractOptions eq6;
+    eq6.fit.relaxation.shapeSteps = 0;
     int early = 0;
     for (double h : {0.005, 1.0, 3.7}) {
         const TestShape shape = standard_shape(ShapeKind::Vessel, 160, h);
@@ -333,10 +337,10 @@ TEST_CASE("Auto: the paper path on one level fewer reaching S^0 within budget en
         po.minVoxelsAcross = 2;
         const Pyramid pyr = build_pyramid(vol.phi, po);
         const std::vector<LevelField> fields = build_distance_fields(pyr.levels);
-        ExtractOptions paperOnly;
+        ExtractOptions paperOnly = eq6;
         paperOnly.path = FitPath::Paper;
         const FitResult paper = extract(vol, pyr, fields, paperOnly);
-        const FitResult r = extract(vol, pyr, fields, ExtractOptions{});
+        const FitResult r = extract(vol, pyr, fields, eq6);
         INFO("voxel " << h << ": " << pyr.stats.levels << " levels, paper max " << paper.stats.error.maxVoxels << ", "
                       << paper.stats.projectionFailures << " failed; auto: " << r.stats.path << " " << r.stats.levels
                       << " levels (" << r.stats.pathReason << ")");

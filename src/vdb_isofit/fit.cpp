@@ -191,6 +191,7 @@ void check_options(const FitOptions& o)
     if (!(o.relaxation.damping > 0.0 && o.relaxation.damping <= 1.0))
         throw OptionError("relaxation damping must be in (0, 1], got " + std::to_string(o.relaxation.damping));
     if (o.relaxation.iterations < 1) throw OptionError("relaxation iterations must be >= 1");
+    if (o.relaxation.shapeSteps < 0) throw OptionError("relaxation shapeSteps must be >= 0");
 }
 
 double epsilon_world(const FitOptions& o, double h0)

@@ -86,7 +86,9 @@ struct FitOptions
     /// measured on the MRI brain (one level), triangles across sulci 1.5-2 voxels inside the tissue over
     /// 0.17% of the area with the full 4 voxels, 0.005% with 1.5 (max 2.04 -> 1.07 voxels).
     double onSurfaceSearchVoxels = 1.5;
-    RelaxOptions relaxation;      ///< see relax.h
+    /// relax.h; 3 shape steps after each eq. 6 step (measured on the 15 benchmark volumes: the 256^3 vessel's
+    /// triangles under 30 degrees 4.5 -> 0.0%, the level-0 closure triangles of the adaptive passes)
+    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3};
     /// Fold repair after the final projection (unfold.h; maxPasses 0 = off). Measured on the soak's 1000
     /// random volumes: the 25 outputs with a folded edge had them at sharp concave creases (blob unions)
     UnfoldOptions unfold;

@@ -40,7 +40,10 @@ struct TopologyFitOptions
     /// landing (at the end, topology_fit.cpp finish()): a vertex off S^0 whose snap is refused walks to
     /// the nearest point of S^0 within this, voxels of level 0, on a sheet facing its patch's way; > 0
     double walkMaxVoxels = 2.0;
-    RelaxOptions relaxation;     ///< relax.h
+    /// relax.h; 3 shape steps after each eq. 6 step: the closure triangles of the adaptive passes stay in the
+    /// output (measured on 6 mesh-derived volumes: min-angle mean 48.2-52.3 -> 50.7-54.3 degrees, under 30
+    /// degrees 0.3-3.5% -> 0.01-1.4%)
+    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3};
     UnfoldOptions unfold;        ///< fold repair at the end (unfold.h; maxPasses 0 = off)
 };
 
