@@ -233,6 +233,9 @@ TEST_CASE("the guarded base improvement and fit keep most of the narrow gaps tha
         INFO("decimated: " << cDec.misses << " misses, max " << cDec.maxMissVoxels);
         Mesh off = base, on = base;
         ImproveOptions io;
+        // The coverage guard alone: the orientation check (keepOrientation) also refuses many bridging edits,
+        // whose triangles face against grad phi (measured with it, unguarded: max 1.1-2.0 voxels).
+        io.keepOrientation = false;
         io.coverageBoundVoxels = 0.0;
         improve_base_mesh(off, *vol.phi, io);
         io.coverageBoundVoxels = 0.5;

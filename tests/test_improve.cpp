@@ -3,6 +3,7 @@
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/coarsen.h"
 #include "vdb_isofit/improve.h"
+#include "vdb_isofit/iso_pull.h"
 #include "vdb_isofit/decimate.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/unfold.h"
@@ -204,4 +205,61 @@ TEST_CASE("improve_base_mesh makes no folded edge beyond maxFoldDegrees", "[impr
     bad.maxFoldDegrees = 90.0;
     CHECK_THROWS_AS(improve_base_mesh(m, *make_level_set_grid(standard_shape(ShapeKind::Sphere, 16, 1.0), 1.0), bad),
                     OptionError);
+}
+
+namespace {
+/// Triangles of m facing against grad phi at their centroid (the check of ImproveOptions::keepOrientation).
+size_t inside_out(const Mesh& m, const openvdb::FloatGrid& phi)
+{
+    const detail::IsoPuller pl(phi);
+    size_t n = 0;
+    for (const Tri& t : m.triangles)
+        n += detail::triangle_faces_out(pl, m.points[t[0]], m.points[t[1]], m.points[t[2]]) ? 0 : 1;
+    return n;
+}
+} // namespace
+
+TEST_CASE("improve_base_mesh turns no triangle inside out", "[improve]")
+{
+    // A noisy fog sphere (as a CT scan: +-400 on a 1000 step, 2 voxels of ramp; its marching cubes is a
+    // full-resolution base, as on a one-level scan). Without the orientation check the edits leave
+    // triangles facing against grad phi: patches turned inside out whose edges each turn less than
+    // maxFoldDegrees (measured on the MRI brain's base: 10 -> 1350 triangles with n . grad phi below
+    // -0.5 |n| |grad phi|; with it 5). With it no edit makes one, so there are never more than the decimated
+    // base had (measured here: 78 decimated, 28-29 improved, 102-104 without the check).
+    for (const double h : {0.005, 1.0, 3.7}) {
+        INFO("voxel size " << h);
+        auto g = openvdb::FloatGrid::create(0.0f);
+        g->setTransform(openvdb::math::Transform::createLinearTransform(h));
+        auto acc = g->getAccessor();
+        for (int i = -24; i < 24; ++i)
+            for (int j = -24; j < 24; ++j)
+                for (int k = -24; k < 24; ++k) {
+                    const double r = std::sqrt(double(i * i + j * j + k * k));
+                    uint32_t x = uint32_t(i * 73856093) ^ uint32_t(j * 19349663) ^ uint32_t(k * 83492791);
+                    x ^= x >> 13;
+                    x *= 0x5bd1e995u;
+                    x ^= x >> 15;
+                    const double noise = double(x & 0xffffu) / 32767.5 - 1.0;
+                    acc.setValue(openvdb::Coord(i, j, k), float(1000.0 / (1.0 + std::exp((r - 16.0) / 0.5)) + 400.0 * noise));
+                }
+        const Volume vol = make_volume(g, VolumeOptions{"", 500.0});
+        Mesh base = extract_base_mesh(*vol.phi);
+        DecimateOptions dopt;
+        dopt.voxelSize = h;
+        decimate(base, dopt);
+        const size_t before = inside_out(base, *vol.phi);
+        Mesh checked = base, unchecked = base;
+        ImproveOptions io;
+        const ImproveStats st = improve_base_mesh(checked, *vol.phi, io);
+        io.keepOrientation = false;
+        improve_base_mesh(unchecked, *vol.phi, io);
+        const size_t after = inside_out(checked, *vol.phi), without = inside_out(unchecked, *vol.phi);
+        INFO("inside-out triangles: decimated " << before << ", improved " << after << ", without the check " << without
+                                                 << "; " << st.rejectedOrientation << " edits refused");
+        CHECK(after <= before);
+        CHECK(without > after);
+        CHECK(st.rejectedOrientation > 0);
+        REQUIRE_NOTHROW(require_valid(checked, "improve, orientation", ValidateOptions{1e-12, 180.0, false}));
+    }
 }

@@ -169,6 +169,7 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
     // and with the base stages' former fold check (opposite normals only, ~154 degrees): under the 120
     // degrees of ImproveOptions/DecimateOptions::maxFoldDegrees this base has no fold left for the fit
     o.improve.maxFoldDegrees = o.decimate.maxFoldDegrees = 154.16;
+    o.improve.keepOrientation = false; // (with it, too, this base has no fold left for the fit: measured 0)
     // and eq. 6 alone: with the shape steps (relax.h, default 3) the fit folds no edge here even without
     // the undo (measured: 0)
     o.fit.relaxation.shapeSteps = 0;

@@ -629,6 +629,11 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         // dilated approximation the fit refines away from (guarding it changed the 256^3 vessel's 5-level
         // base so that its fit failed 15 projections).
         if (L > 0) io.coverageBoundVoxels = 0.0;
+        // So is the orientation check (ImproveOptions::keepOrientation): on the CT skull's 2-level base it
+        // refused edits the fit then missed (7 failed projections, mesh to reference 0.30 -> 0.80 voxels);
+        // on a level-0 base it keeps patches from turning inside out (MRI brain: 1331 -> 91 output triangles
+        // facing against grad phi^0 by more than 120 degrees).
+        if (L > 0) io.keepOrientation = false;
         const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io, guarded ? &*index : nullptr);
         st.secondsImprove = seconds_since(t0);
         std::ostringstream s;

@@ -57,7 +57,7 @@ void move_reads(const MeshEditor& ed, int v, std::vector<int>& out)
 template<typename Pos>
 signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int, 3>>& across, int v, const Vec3& to,
                          const Pos& pos, const IsoPuller& puller, double minArea, double cosTurn, double cosFold,
-                         double maxErr, const CoverageGuard* guard)
+                         double maxErr, const CoverageGuard* guard, bool orient)
 {
     const Vec3& from = pos(v);
     auto at = [&](int w, bool moved) -> const Vec3& { return w == v ? (moved ? to : from) : pos(w); };
@@ -77,6 +77,11 @@ signed char move_verdict(const MeshEditor& ed, const std::vector<std::array<int,
             if (n.dot(m) < cosFold * nl * m.length()) return kMoveFolds;
         }
     }
+    if (orient)
+        for (int t : ed.vertTris[v]) {
+            const Tri& tri = ed.tris[t];
+            if (!triangle_faces_out(puller, at(tri[0], true), at(tri[1], true), at(tri[2], true))) return kMoveFolds;
+        }
     if (maxErr > 0)
         for (int t : ed.vertTris[v]) {
             const Tri& tri = ed.tris[t];
@@ -206,6 +211,18 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
         ++st.rejectedCoverage;
         return false;
     };
+    // orientation: no triangle of the edit faces against grad phi (ImproveOptions::keepOrientation)
+    auto facesOut = [&](const std::vector<int>& tris) {
+        if (!opt.keepOrientation) return true;
+        for (int t : tris) {
+            const Tri& tri = ed.tris[t];
+            if (!triangle_faces_out(puller, ed.points[tri[0]], ed.points[tri[1]], ed.points[tri[2]])) {
+                ++st.rejectedOrientation;
+                return false;
+            }
+        }
+        return true;
+    };
     // error guard: every triangle of v's fan stays near {phi = 0} (always true without the guard)
     auto fanNear = [&](int v) {
         if (maxErr <= 0) return true;
@@ -255,7 +272,8 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 const Vec3& m = splitAt[i];
                 const int mv = ed.split(u, v, m);
                 // (the pulled midpoint can leave the plane of a gap's bottom)
-                if (mv >= 0 && kept(ed.vertTris[mv]) && ed.checkTouched(minArea, cosTurn, cosFold) && fanNear(mv)) {
+                if (mv >= 0 && kept(ed.vertTris[mv]) && ed.checkTouched(minArea, cosTurn, cosFold) &&
+                    facesOut(ed.vertTris[mv]) && fanNear(mv)) {
                     ed.commit();
                     ++st.splits;
                     ++changed;
@@ -295,7 +313,8 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     remember(fans);
                 }
                 ed.begin();
-                if (ed.collapse(u, v, m) && kept(ed.vertTris[u]) && ed.checkTouched(minArea, cosTurn, cosFold) && fanNear(u)) {
+                if (ed.collapse(u, v, m) && kept(ed.vertTris[u]) && ed.checkTouched(minArea, cosTurn, cosFold) &&
+                    facesOut(ed.vertTris[u]) && fanNear(u)) {
                     moved[u] = 1;
                     ed.commit();
                     ++st.collapses;
@@ -335,7 +354,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 remember({t0, t1});
                 ed.begin();
                 // (a flip's diagonal can span a narrow gap's walls)
-                if (ed.flip(u, v) && kept({t0, t1}) && ed.checkTouched(minArea, cosTurn, cosFold) &&
+                if (ed.flip(u, v) && kept({t0, t1}) && ed.checkTouched(minArea, cosTurn, cosFold) && facesOut({t0, t1}) &&
                     (maxErr <= 0 || (triangle_near_surface(puller, ed, t0, maxErr) &&
                                      triangle_near_surface(puller, ed, t1, maxErr)))) {
                     ed.commit();
@@ -407,7 +426,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                         if (!movable(v)) continue;
                         const int vi = int(v);
                         verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
-                                                  pl, minArea, cosTurn, cosFold, maxErr, smoothGuard);
+                                                  pl, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation);
                     }
                 });
             }
@@ -416,7 +435,7 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 if (!movable(v)) continue;
                 const int vi = int(v);
                 const int r = recheck[v] ? move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
-                                                        puller, minArea, cosTurn, cosFold, maxErr, smoothGuard)
+                                                        puller, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation)
                                          : verdict[v];
                 if (r == kMoveOk) {
                     ed.points[v] = next[v];

@@ -33,6 +33,11 @@ struct ImproveOptions
     /// 2166 (its moves had cost shape and coverage: see fit.h, undoFlips, and docs/BENCHMARKS.md)
     double maxFoldDegrees = 120.0;
     double minAreaVoxels2 = 1e-6;         ///< triangles below this area (voxels^2) are degenerate
+    /// true: no flip, split, collapse or move leaves a changed triangle facing against grad phi at its
+    /// centroid (the mesh is oriented outward; such a triangle is part of a patch turned inside out, which
+    /// maxFoldDegrees misses when the turn is spread over several edges). One field sample per changed
+    /// triangle.
+    bool keepOrientation = true;
     /// > 0: a flip, split, collapse or smoothing move is also refused when a face sample of a changed
     /// triangle would be farther than this from {phi = 0} (first-order |phi|/|grad phi|, voxels), so a
     /// coarse mesh cannot be smoothed across a narrow gap (a sulcus). 0 = no error guard. >= 0
@@ -60,6 +65,7 @@ struct ImproveStats
     size_t rejectedMoves = 0;   ///< smoothing moves undone because a triangle would fold or degenerate
     size_t rejectedError = 0;   ///< edits refused by the error guard (maxErrorVoxels)
     size_t rejectedCoverage = 0;///< edits refused by the coverage guard (coverageBoundVoxels)
+    size_t rejectedOrientation = 0; ///< flips, splits and collapses refused by keepOrientation (moves: in rejectedMoves)
     double minAngleMeanBefore = 0.0, minAngleMeanAfter = 0.0;   ///< degrees
     double below30Before = 0.0, below30After = 0.0;             ///< share of triangles, 0..1
     double valence6Before = 0.0, valence6After = 0.0;           ///< share of vertices, 0..1

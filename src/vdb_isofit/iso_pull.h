@@ -83,6 +83,17 @@ inline bool triangle_near_surface(const IsoPuller& puller, const Vec3& a, const 
     return true;
 }
 
+/// True unless triangle (a, b, c)'s normal points against grad phi at its centroid (n . grad phi < 0). The
+/// meshes are oriented outward, where phi rises: a triangle facing the other way is a patch of the surface
+/// turned inside out, which the fold checks between neighbours miss when the turn is spread over several
+/// edges. One sample.
+inline bool triangle_faces_out(const IsoPuller& puller, const Vec3& a, const Vec3& b, const Vec3& c)
+{
+    Vec3 g;
+    puller.phiAndGradient((a + b + c) / 3.0, g);
+    return !((b - a).cross(c - a).dot(g) < 0.0);
+}
+
 /// The same for alive triangle t of the editor.
 inline bool triangle_near_surface(const IsoPuller& puller, const MeshEditor& ed, int t, double maxDist)
 {
