@@ -263,14 +263,23 @@ TEST_CASE("the guarded base improvement and fit keep most of the narrow gaps tha
         const FitResult guarded = extract(vol, eo);
         eo.improve.coverageBoundVoxels = 0.0;
         eo.fit.coverageBoundVoxels = 0.0;
+        const FitResult orientOnly = extract(vol, eo);
+        // the coverage guard alone: the orientation checks (ImproveOptions and FitOptions::keepOrientation)
+        // also keep some of the gaps, whose bridging triangles face against grad phi
+        eo.improve.keepOrientation = false;
+        eo.fit.keepOrientation = false;
         const FitResult plain = extract(vol, eo);
         INFO("extract: unguarded max miss " << plain.stats.error.coverage.maxMissVoxels << " ("
                                              << plain.stats.error.coverage.misses << "), guarded "
                                              << guarded.stats.error.coverage.maxMissVoxels << " ("
-                                             << guarded.stats.error.coverage.misses << ")");
+                                             << guarded.stats.error.coverage.misses << "), orientation checks only "
+                                             << orientOnly.stats.error.coverage.maxMissVoxels << " ("
+                                             << orientOnly.stats.error.coverage.misses << ")");
+        CHECK(orientOnly.stats.error.coverage.maxMissVoxels < plain.stats.error.coverage.maxMissVoxels);
         REQUIRE_NOTHROW(require_valid(guarded.mesh, "guarded extract"));
-        // measured (h = 0.005, 1, 3.7): unguarded max 2.46-2.77 voxels, 388-542 misses; guarded (the
-        // improvement and fit under the guard) 1.58-1.94, 106-394
+        // measured (h = 0.005, 1, 3.7): unguarded (and without the orientation checks) max 2.91-3.64 voxels,
+        // 678-813 misses; guarded (the improvement and fit under the guard) 1.52-1.58, 61-109; the
+        // orientation checks without the guard 1.55-1.98, 106-253
         CHECK(plain.stats.error.coverage.maxMissVoxels > 2.2);
         CHECK(guarded.stats.error.coverage.maxMissVoxels < plain.stats.error.coverage.maxMissVoxels - 0.5);
         CHECK(guarded.stats.error.coverage.maxMissVoxels <= 2.0);

@@ -8,6 +8,7 @@
 
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/fit.h"
+#include "vdb_isofit/unfold.h"
 #include "vdb_isofit/volume.h"
 
 #include <catch2/catch.hpp>
@@ -185,4 +186,38 @@ TEST_CASE("real cases: level-0 moves that turn a triangle over are undone (noisy
     ValidateOptions topologyOnly;
     topologyOnly.checkGeometry = false;
     CHECK(validate(with.mesh, topologyOnly).ok());
+}
+
+TEST_CASE("real cases: a one-level fit turns fewer patches of a noisy surface inside out", "[real_cases]")
+{
+    // Noise makes the trilinear S^0 bumpy below the voxel scale. On a single-level run the base stages
+    // (ImproveOptions::keepOrientation) and the level-0 moves (undo_flips_at_level0 in fit.cpp, with
+    // FitOptions::keepOrientation) may not leave a triangle facing against grad phi^0 that did not before.
+    // The adaptive passes' new vertices and the final repair are not held to it, so the output has some
+    // (measured: base 45, 165 without the improvement's check; output 226 of 22578, 277 without the undo).
+    const Volume vol = noisy_sphere(20.0, 400.0);
+    ExtractOptions o;
+    o.path = FitPath::Paper;
+    o.pyramid.levels = 1;
+    LevelField f0;
+    f0.voxelSize = vol.phi->voxelSize()[0];
+    f0.phi = vol.phi;
+    auto against = [&](const Mesh& m) {
+        const std::vector<unsigned char> a = triangles_against_surface(m, m.points, f0);
+        return size_t(std::count(a.begin(), a.end(), 1));
+    };
+    const FitResult r = extract(vol, o);
+    ExtractOptions plain = o;
+    plain.improve.keepOrientation = false;
+    const FitResult p = extract(vol, plain);
+    ExtractOptions noUndo = o;
+    noUndo.fit.keepOrientation = false;
+    const FitResult u = extract(vol, noUndo);
+    INFO("triangles facing against grad phi: base " << against(r.baseMesh) << " (without the improvement's check "
+                                                    << against(p.baseMesh) << "), output " << against(r.mesh) << " of "
+                                                    << r.mesh.triangleCount() << " (without the level-0 orientation undo "
+                                                    << against(u.mesh) << ")");
+    CHECK(against(p.baseMesh) > against(r.baseMesh));
+    CHECK(against(u.mesh) > against(r.mesh));
+    CHECK(validate(r.mesh).ok());
 }

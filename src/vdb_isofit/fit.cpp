@@ -33,11 +33,32 @@ void say(const FitOptions& o, const std::string& line)
 
 
 /// undo_flips() at level 0 (FitOptions::undoFlips), exempting the triangles that faced against S^0 before.
+/// `orientation` (single-level runs, FitOptions::keepOrientation): a move that leaves a triangle facing against grad phi^0 at its
+/// centroid (triangles_against_surface()) that did not before goes back too, repeated with the flip undo
+/// until neither finds one (at most 20 passes): the fold checks compare neighbours, and a patch can turn
+/// inside out over several edges. Measured on the MRI brain (one level): triangles under 30 degrees 1.60 ->
+/// 1.57%, mean error 0.0303 -> 0.0302%; on multi-level runs it changed the level-0 fits the retries pick
+/// (the CT skull fell back to one level: valence 6 91.7 -> 76.6%), so not there.
 void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
-                          const LevelField& f)
+                          const LevelField& f, bool orientation)
 {
     const std::vector<unsigned char> against = triangles_against_surface(mesh, before, f);
     undo_flips(mesh, points, before, &against);
+    if (!orientation) return;
+    for (int it = 0; it < 20; ++it) {
+        const std::vector<unsigned char> now = triangles_against_surface(mesh, points, f);
+        size_t restored = 0;
+        for (size_t t = 0; t < now.size(); ++t) { // serial, in triangle order: deterministic
+            if (!now[t] || against[t]) continue;
+            for (int v : mesh.triangles[t])
+                if (points[v] != before[v]) {
+                    points[v] = before[v];
+                    ++restored;
+                }
+        }
+        if (restored == 0) break;
+        undo_flips(mesh, points, before, &against);
+    }
 }
 
 /// The projection of vertices that already lie on (or next to) S^l: the search along the normal is held to
@@ -66,7 +87,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
     if (o.undoFlips && f.level == 0) before = h.points();
     ProjectStats first = project(mesh, adj, f, h.points(), onLevel ? near : o.projection);
     if (o.undoFlips && f.level == 0) {
-        undo_flips_at_level0(mesh, h.points(), before, f);
+        undo_flips_at_level0(mesh, h.points(), before, f, undoFolds && o.keepOrientation);
         if (undoFolds) undo_folds(mesh, adj, h.points(), before, o.unfold.foldAngleDegrees);
     }
     ls.meanMove = first.meanMove;
@@ -90,7 +111,7 @@ ProjectStats fit_rounds(Hierarchy& h, const LevelField& f, int rounds, const Fit
         // kept folded edges, MRI brain 52, wm_tracts 150; in this order and without it, 0 and 2).
         if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
         if (o.undoFlips && f.level == 0) {
-            undo_flips_at_level0(mesh, h.points(), before, f);
+            undo_flips_at_level0(mesh, h.points(), before, f, undoFolds && o.keepOrientation);
             if (undoFolds) undo_folds(mesh, adj, h.points(), before, o.unfold.foldAngleDegrees);
         }
         ++ls.rounds;
@@ -131,7 +152,7 @@ void local_rounds(Hierarchy& h, const LevelField& f, int rounds, const FitOption
         for (int v : failed) h.points()[v] = before[v]; // as in fit_rounds
         if (guard && f.level == 0) ls.uncoverUndone += undo_uncovering(mesh, adj, h.points(), before, *guard);
         if (o.undoFlips && f.level == 0) {
-            undo_flips_at_level0(mesh, h.points(), before, f);
+            undo_flips_at_level0(mesh, h.points(), before, f, undoFolds && o.keepOrientation);
             if (undoFolds) {
                 if (!fullAdj) fullAdj = Adjacency::build(mesh); // (adj holds the neighbourhood's rings only)
                 undo_folds(mesh, *fullAdj, h.points(), before, o.unfold.foldAngleDegrees);

@@ -77,6 +77,13 @@ struct FitOptions
     /// the end then has fewer folds to move vertices for, and its moves cost shape and coverage (measured on
     /// the MRI brain with the improvement's maxFoldDegrees, see docs/BENCHMARKS.md, session 12).
     bool undoFlips = true;
+    /// true (with undoFlips, single-level runs): level-0 moves that leave a triangle facing against grad
+    /// phi^0 at its centroid that did not before go back too (a patch turned inside out over several edges,
+    /// which the fold checks between neighbours miss). Measured on the MRI brain: output triangles facing
+    /// against it by more than 120 degrees 91 -> 16, under 30 degrees 1.60 -> 1.57%, mean error 0.0303 ->
+    /// 0.0302% of the diagonal. Not on multi-level runs: the CT skull's 2-level fit then missed and fell
+    /// back to one level (valence 6 91.7 -> 76.6%).
+    bool keepOrientation = true;
     ProjectOptions projection;    ///< see project.h (lengths in voxels of the current level)
     /// Vertices that already lie on S^l (after a relaxation step, or again after a refinement at the same
     /// level, or a single-level run's base mesh) search only this far along the normal, voxels of level l,
