@@ -33,12 +33,10 @@ void say(const FitOptions& o, const std::string& line)
 
 
 /// undo_flips() at level 0 (FitOptions::undoFlips), exempting the triangles that faced against S^0 before.
-/// `orientation` (single-level runs, FitOptions::keepOrientation): a move that leaves a triangle facing against grad phi^0 at its
-/// centroid (triangles_against_surface()) that did not before goes back too, repeated with the flip undo
-/// until neither finds one (at most 20 passes): the fold checks compare neighbours, and a patch can turn
-/// inside out over several edges. Measured on the MRI brain (one level): triangles under 30 degrees 1.60 ->
-/// 1.57%, mean error 0.0303 -> 0.0302%; on multi-level runs it changed the level-0 fits the retries pick
-/// (the CT skull fell back to one level: valence 6 91.7 -> 76.6%), so not there.
+/// `orientation` (single-level runs, FitOptions::keepOrientation): a move that leaves a triangle facing
+/// against grad phi^0 at its centroid (triangles_against_surface()) that did not before goes back too,
+/// repeated with the flip undo until neither finds one (at most 20 passes): the fold checks compare
+/// neighbours, and a patch can turn inside out over several edges (measured: FitOptions::keepOrientation).
 void undo_flips_at_level0(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
                           const LevelField& f, bool orientation)
 {

@@ -58,7 +58,7 @@ Vec3 mean_ratio_move(const Vec3& p, const Vec3& n, const std::vector<Vec3>& poin
     t1.normalize();
     const Vec3 t2 = n.cross(t1);
     double px[64], py[64];
-    if (count > 64) return Vec3(0.0);
+    if (count > 64) return Vec3(0.0); // (a star that large does not occur in a fitted mesh: it stays put)
     double len = 0.0;
     for (int i = 0; i < count; ++i) {
         const Vec3 d = points[ring[i]] - p;
