@@ -10,6 +10,7 @@
 #include <tbb/global_control.h>
 
 #include <random>
+#include <utility>
 
 using namespace vdb_isofit;
 using namespace vdb_isofit::test;
@@ -89,11 +90,11 @@ TEST_CASE("relaxation leaves a regular configuration nearly in place and respect
     require_valid(m, "relaxed torus");
 }
 
-TEST_CASE("relaxation is the same for 1 and 2 threads", "[relax]")
+namespace {
+/// `m` relaxed with `opt` on 1 and on 2 threads: the two results.
+std::pair<Mesh, Mesh> relaxed_on_1_and_2_threads(const Mesh& m, const RelaxOptions& opt)
 {
-    Mesh a = jittered_sphere(4, 10.0, 0.2, 11), b = a;
-    RelaxOptions opt;
-    opt.iterations = 3;
+    Mesh a = m, b = m;
     {
         tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
         relax(a, opt);
@@ -102,6 +103,15 @@ TEST_CASE("relaxation is the same for 1 and 2 threads", "[relax]")
         tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
         relax(b, opt);
     }
+    return {a, b};
+}
+} // namespace
+
+TEST_CASE("relaxation is the same for 1 and 2 threads", "[relax]")
+{
+    RelaxOptions opt;
+    opt.iterations = 3;
+    const auto [a, b] = relaxed_on_1_and_2_threads(jittered_sphere(4, 10.0, 0.2, 11), opt);
     CHECK(a.points == b.points);
 }
 
@@ -203,18 +213,11 @@ TEST_CASE("shape steps even out a red-green mesh's closure triangles", "[relax]"
 
 TEST_CASE("shape steps are the same for 1 and 2 threads and respect fixed vertices", "[relax]")
 {
-    Mesh a = jittered_sphere(4, 10.0, 0.3, 5), b = a;
     RelaxOptions opt;
     opt.shapeSteps = 3;
-    {
-        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
-        relax(a, opt);
-    }
-    {
-        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
-        relax(b, opt);
-    }
+    const auto [a, b] = relaxed_on_1_and_2_threads(jittered_sphere(4, 10.0, 0.3, 5), opt);
     CHECK(a.points == b.points);
+    CHECK(a.points != jittered_sphere(4, 10.0, 0.3, 5).points);
     Mesh m = jittered_sphere(3, 10.0, 0.3, 6);
     const Mesh before = m;
     const Adjacency adj = Adjacency::build(m);
