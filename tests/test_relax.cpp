@@ -229,3 +229,39 @@ TEST_CASE("shape steps are the same for 1 and 2 threads and respect fixed vertic
     for (size_t v = 0; v < fixed.size(); v += 3) CHECK(m.points[v] == before.points[v]);
     require_valid(m, "after shape steps");
 }
+
+TEST_CASE("shape steps leave crease vertices where they are when shapeMaxTurnDegrees says so", "[relax]")
+{
+    // A sphere flattened to a disc (z x 0.05): the vertices on its rim (z = 0) have star triangles facing
+    // up and down, ~90 degrees from their normal. With a 45-degree limit the shape steps do not move them, so
+    // they end where eq. 6 alone puts them; elsewhere the shape steps move the vertices.
+    Mesh disc = icosphere(2, 10.0);
+    for (Vec3& p : disc.points) p = Vec3(p.x(), p.y(), 0.05 * p.z());
+    RelaxOptions eq6, limited;
+    limited.shapeSteps = 3;
+    limited.shapeMaxTurnDegrees = 45.0;
+    RelaxOptions unlimited = limited;
+    unlimited.shapeMaxTurnDegrees = 180.0;
+    Mesh a = disc, b = disc, c = disc;
+    relax(a, eq6);
+    relax(b, limited);
+    relax(c, unlimited);
+    size_t rim = 0, movedInside = 0, rimMovedUnlimited = 0;
+    for (size_t v = 0; v < disc.points.size(); ++v) {
+        if (std::abs(disc.points[v].z()) < 1e-12) {
+            ++rim;
+            CHECK(a.points[v] == b.points[v]);
+            rimMovedUnlimited += a.points[v] != c.points[v];
+        } else {
+            movedInside += a.points[v] != b.points[v];
+        }
+    }
+    INFO(rim << " rim vertices (" << rimMovedUnlimited << " moved without the limit), " << movedInside
+              << " others moved by the shape steps");
+    CHECK(rim >= 10);
+    CHECK(movedInside > 0);
+    CHECK(rimMovedUnlimited > 0);
+    RelaxOptions bad;
+    bad.shapeMaxTurnDegrees = 0.0;
+    CHECK_THROWS_AS(relax(a, bad), OptionError);
+}

@@ -93,9 +93,13 @@ struct FitOptions
     /// measured on the MRI brain (one level), triangles across sulci 1.5-2 voxels inside the tissue over
     /// 0.17% of the area with the full 4 voxels, 0.005% with 1.5 (max 2.04 -> 1.07 voxels).
     double onSurfaceSearchVoxels = 1.5;
-    /// relax.h; 3 shape steps after each eq. 6 step (measured on the 15 benchmark volumes: the 256^3 vessel's
-    /// triangles under 30 degrees 4.5 -> 0.0%, the level-0 closure triangles of the adaptive passes)
-    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3};
+    /// relax.h; 3 shape steps after each eq. 6 step, not at creases (a star triangle turned more than 45
+    /// degrees from the vertex normal). The shape steps even out the closure triangles of the adaptive
+    /// passes; at the rims of cut vessels they moved vertices where the projection found no sheet: a soak
+    /// volume (seed 28, 2.2-voxel walls, sanitizer build) 0.15 -> 1.12 voxels, 0.20 with the crease limit;
+    /// the 256^3 vessel's 5-level fit left a vertex 1.40 voxels off S^0 (with the limit: 1.87% of its
+    /// triangles under 30 degrees, 4.5% with eq. 6 alone, 0.0% on the 4 levels it needed without the limit).
+    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3, 45.0};
     /// Fold repair after the final projection (unfold.h; maxPasses 0 = off). Measured on the soak's 1000
     /// random volumes: the 25 outputs with a folded edge had them at sharp concave creases (blob unions)
     UnfoldOptions unfold;

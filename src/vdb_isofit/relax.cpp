@@ -48,9 +48,10 @@ double mean_ratio_energy(double x, double y, const double* px, const double* py,
 }
 
 /// The shape step of one vertex: a backtracking step down the energy's gradient in the tangent plane of
-/// n, at most damping x the mean ring edge length. Returns the displacement (zero when no step lowers it).
+/// n, at most damping x the mean ring edge length. Returns the displacement (zero when no step lowers it, or
+/// when a triangle of the star turns from n by more than acos(creaseCos)).
 Vec3 mean_ratio_move(const Vec3& p, const Vec3& n, const std::vector<Vec3>& points, const int* ring, int count,
-                     double damping)
+                     double damping, double creaseCos)
 {
     if (count < 3 || !(n.lengthSqr() > 0)) return Vec3(0.0);
     Vec3 t1 = std::abs(n.x()) < 0.9 ? Vec3(1, 0, 0) : Vec3(0, 1, 0);
@@ -65,6 +66,9 @@ Vec3 mean_ratio_move(const Vec3& p, const Vec3& n, const std::vector<Vec3>& poin
         px[i] = d.dot(t1);
         py[i] = d.dot(t2);
         len += std::sqrt(px[i] * px[i] + py[i] * py[i]);
+        const Vec3 fn = d.cross(points[ring[i + 1 == count ? 0 : i + 1]] - p);
+        const double fl = fn.length();
+        if (fl > 0 && fn.dot(n) < creaseCos * fl) return Vec3(0.0); // a crease: the tangent plane is no guide
     }
     len /= count;
     double gx = 0, gy = 0;
@@ -88,6 +92,8 @@ RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& poin
         throw OptionError("relaxation damping must be in (0, 1], got " + std::to_string(options.damping));
     if (options.iterations < 1) throw OptionError("relaxation iterations must be >= 1");
     if (options.shapeSteps < 0) throw OptionError("relaxation shapeSteps must be >= 0");
+    if (!(options.shapeMaxTurnDegrees > 0.0 && options.shapeMaxTurnDegrees <= 180.0))
+        throw OptionError("relaxation shapeMaxTurnDegrees must be in (0, 180]");
     const size_t n = points.size();
     if (fixed && fixed->size() != n) throw InternalError("relax: fixed mask size does not match the mesh");
 
@@ -105,6 +111,7 @@ RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& poin
     std::vector<Vec3> next(m);
     std::vector<double> moved(m, 0.0);
     const int steps = options.iterations + options.shapeSteps;
+    const double creaseCos = std::cos(options.shapeMaxTurnDegrees * 3.14159265358979323846 / 180.0);
     for (int it = 0; it < steps; ++it) {
         const bool shape = it >= options.iterations;
         const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals, nullptr, subset);
@@ -117,7 +124,7 @@ RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& poin
                 if (e == b) continue;
                 if (shape) {
                     const Vec3 d = mean_ratio_move(points[v], normals[v], points, adj.ring.data() + b, e - b,
-                                                   options.damping);
+                                                   options.damping, creaseCos);
                     next[j] = points[v] + d;
                     moved[j] = d.length();
                     continue;

@@ -34,6 +34,10 @@ struct RelaxOptions
     /// made). The uniform Laplacian spreads vertices but leaves a red-green mesh's closure triangles near
     /// 30 degrees (a bisected equilateral triangle is 30-60-90); this is what evens them out.
     int shapeSteps = 0;
+    /// A shape step leaves a vertex where it is when a triangle of its star turns from the vertex normal by
+    /// more than this, degrees, (0, 180] (180: never): at a crease the tangent plane is no guide to the
+    /// surface, and a move along it can leave the vertex where the projection finds no sheet.
+    double shapeMaxTurnDegrees = 180.0;
 };
 
 struct RelaxStats

@@ -42,8 +42,10 @@ struct TopologyFitOptions
     double walkMaxVoxels = 2.0;
     /// relax.h; 3 shape steps after each eq. 6 step: the closure triangles of the adaptive passes stay in the
     /// output (measured on 6 mesh-derived volumes: min-angle mean 48.2-52.3 -> 50.7-54.3 degrees, under 30
-    /// degrees 0.3-3.5% -> 0.01-1.4%)
-    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3};
+    /// degrees 0.3-3.5% -> 0.01-1.4%). No crease limit (unlike the paper fit's): every vertex is placed
+    /// from the map after a relaxation (the closest point of its patches), so a tangential move cannot
+    /// leave S^0's sheet; with the paper fit's 45 degrees hand_ls kept vertices 1.77 voxels off (0.45 without).
+    RelaxOptions relaxation = {0.5, 1, NormalOptions{}, 3, 180.0};
     UnfoldOptions unfold;        ///< fold repair at the end (unfold.h; maxPasses 0 = off)
 };
 
