@@ -16,8 +16,10 @@
 #include <openvdb/math/Proximity.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <iomanip>
+#include <random>
 #include <limits>
 
 using namespace vdb_isofit;
@@ -316,6 +318,50 @@ TEST_CASE("base map: every fine vertex over a base triangle that faces its way, 
             const Vec3 q = closest_on_patches(map, &tri, 1, c);
             CHECK((q - c).length() <= 3.0 * o.maxErrorVoxels * h);
         }
+    }
+}
+
+TEST_CASE("base map: the patch search structure gives the nearest point of measuring every triangle", "[topology_fit]")
+{
+    // closest_on_patches() prunes by chunk and triangle boxes (BaseMap::patchBoxes); the answer must be the
+    // one of measuring every triangle of the patches, point and triangle, bit for bit.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = two_spheres(h, 2.0);
+        const Volume vol = make_volume(make_level_set_grid(shape, h));
+        BaseMapOptions o;
+        o.voxelSize = h;
+        const BaseMap map = build_base_map(extract_base_mesh(*vol.phi), o);
+        REQUIRE(map.patchBoxes.size() == map.patchTris.size());
+        REQUIRE(map.patchChunkOffset.size() == map.patchOffset.size());
+        BaseMap plain = map;
+        plain.patchBoxes.clear();
+        plain.patchChunkOffset.clear();
+        plain.patchChunkBoxes.clear();
+        // the spatial reorder keeps each patch a set (no triangle twice)
+        for (size_t T = 0; T < map.base.triangleCount(); ++T) {
+            std::vector<int> a(map.patchTris.begin() + map.patchOffset[T], map.patchTris.begin() + map.patchOffset[T + 1]);
+            std::sort(a.begin(), a.end());
+            CHECK(std::adjacent_find(a.begin(), a.end()) == a.end());
+        }
+        std::mt19937 rng(7);
+        std::uniform_real_distribution<double> jitter(-3.0 * h, 3.0 * h);
+        std::uniform_int_distribution<int> pick(0, int(map.base.triangleCount()) - 1);
+        size_t differ = 0, queries = 0;
+        for (int n = 0; n < 3000; ++n) {
+            // one to three base triangles around a point near the first one's corner (a vertex's patches)
+            const int T = pick(rng);
+            const Tri& t = map.base.triangles[size_t(T)];
+            std::vector<int> list{T};
+            for (int k = 0; k < n % 3; ++k) list.push_back(pick(rng));
+            const Vec3 p = map.base.points[size_t(t[n % 3])] + Vec3(jitter(rng), jitter(rng), jitter(rng));
+            int fa = -1, fb = -1;
+            const Vec3 qa = closest_on_patches(map, list.data(), int(list.size()), p, &fa);
+            const Vec3 qb = closest_on_patches(plain, list.data(), int(list.size()), p, &fb);
+            ++queries;
+            if (fa != fb || qa != qb) ++differ;
+        }
+        INFO("voxel " << h << ": " << differ << " of " << queries << " queries differ");
+        CHECK(differ == 0);
     }
 }
 

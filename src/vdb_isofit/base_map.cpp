@@ -18,6 +18,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <queue>
 #include <tuple>
@@ -26,26 +27,130 @@ namespace vdb_isofit {
 
 namespace {
 
+/// Squared distance from p to the box (low, high corner); 0 inside.
+double box_distance2(const std::array<Vec3, 2>& box, const Vec3& p)
+{
+    double s = 0.0;
+    for (int d = 0; d < 3; ++d) {
+        const double e = p[d] < box[0][d] ? box[0][d] - p[d] : (p[d] > box[1][d] ? p[d] - box[1][d] : 0.0);
+        s += e * e;
+    }
+    return s;
+}
+
+void extend(std::array<Vec3, 2>& box, const std::array<Vec3, 2>& by)
+{
+    for (int d = 0; d < 3; ++d) {
+        box[0][d] = std::min(box[0][d], by[0][d]);
+        box[1][d] = std::max(box[1][d], by[1][d]);
+    }
+}
+
+/// Spatial order within each patch (Morton order of the triangle centroids over the patch's box, then
+/// triangle index) and the boxes closest_on_patches() prunes with: one per triangle, one per chunk of
+/// kPatchChunk consecutive triangles. Parallel over patches; the order is a function of the map alone.
+void patch_boxes(BaseMap& map)
+{
+    const size_t nT = map.patchOffset.size() - 1;
+    auto triBox = [&](int f) {
+        const Tri& t = map.fine.triangles[size_t(f)];
+        std::array<Vec3, 2> b{map.fine.points[size_t(t[0])], map.fine.points[size_t(t[0])]};
+        for (int c = 1; c < 3; ++c) extend(b, {map.fine.points[size_t(t[c])], map.fine.points[size_t(t[c])]});
+        return b;
+    };
+    map.patchChunkOffset.assign(nT + 1, 0);
+    for (size_t T = 0; T < nT; ++T)
+        map.patchChunkOffset[T + 1] =
+            map.patchChunkOffset[T] + (map.patchOffset[T + 1] - map.patchOffset[T] + kPatchChunk - 1) / kPatchChunk;
+    map.patchBoxes.resize(map.patchTris.size());
+    map.patchChunkBoxes.resize(size_t(map.patchChunkOffset[nT]));
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, nT, 64), [&](const tbb::blocked_range<size_t>& r) {
+        std::vector<std::pair<uint64_t, int>> keyed;
+        for (size_t T = r.begin(); T != r.end(); ++T) {
+            const int k0 = map.patchOffset[T], k1 = map.patchOffset[T + 1];
+            if (k0 == k1) continue;
+            std::array<Vec3, 2> all = triBox(map.patchTris[size_t(k0)]);
+            for (int k = k0 + 1; k < k1; ++k) extend(all, triBox(map.patchTris[size_t(k)]));
+            keyed.clear();
+            for (int k = k0; k < k1; ++k) {
+                const int f = map.patchTris[size_t(k)];
+                const std::array<Vec3, 2> b = triBox(f);
+                uint64_t code = 0;
+                for (int d = 0; d < 3; ++d) {
+                    const double ext = all[1][d] - all[0][d];
+                    const double u = ext > 0 ? (0.5 * (b[0][d] + b[1][d]) - all[0][d]) / ext : 0.0;
+                    const uint64_t q = uint64_t(std::min(1023.0, std::max(0.0, u * 1023.0)));
+                    for (int bit = 0; bit < 10; ++bit) code |= ((q >> bit) & 1u) << (3 * bit + d);
+                }
+                keyed.emplace_back(code, f);
+            }
+            std::sort(keyed.begin(), keyed.end());
+            for (int k = k0; k < k1; ++k) {
+                map.patchTris[size_t(k)] = keyed[size_t(k - k0)].second;
+                map.patchBoxes[size_t(k)] = triBox(map.patchTris[size_t(k)]);
+            }
+            for (int c = map.patchChunkOffset[T]; c < map.patchChunkOffset[T + 1]; ++c) {
+                const int s = k0 + kPatchChunk * (c - map.patchChunkOffset[T]), e = std::min(s + kPatchChunk, k1);
+                std::array<Vec3, 2> b = map.patchBoxes[size_t(s)];
+                for (int k = s + 1; k < e; ++k) extend(b, map.patchBoxes[size_t(k)]);
+                map.patchChunkBoxes[size_t(c)] = b;
+            }
+        }
+    });
+}
+
 } // namespace
 
 Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p, int* fineTriangle)
 {
+    const bool boxes = map.patchBoxes.size() == map.patchTris.size() &&
+                       map.patchChunkOffset.size() == map.patchOffset.size();
     double best = std::numeric_limits<double>::infinity();
     Vec3 bestQ = p;
     int bestT = -1;
-    for (int i = 0; i < count; ++i) {
-        const int T = baseTriangles[i];
-        for (int k = map.patchOffset[T]; k < map.patchOffset[T + 1]; ++k) {
-            const int f = map.patchTris[k];
-            const Tri& t = map.fine.triangles[f];
-            const Vec3 q = closest_on_triangle(p, map.fine.points[t[0]], map.fine.points[t[1]], map.fine.points[t[2]]);
-            const double d = (q - p).lengthSqr();
-            if (d < best || (d == best && f < bestT)) {
-                best = d;
-                bestQ = q;
-                bestT = f;
+    // A box is a lower bound of the distance: a chunk or triangle whose box is beyond the best so far cannot
+    // win (the margin keeps a tie within rounding measured, and the nearest with the lowest index wins in any
+    // order, so the result is the one of measuring every triangle). Measuring every triangle of the patches
+    // was 17% of the hand level set's whole run (226 triangles per call).
+    auto beyond = [&](const std::array<Vec3, 2>& box) { return box_distance2(box, p) > best * (1.0 + 1e-9); };
+    auto measure = [&](int k) {
+        const int f = map.patchTris[size_t(k)];
+        const Tri& t = map.fine.triangles[size_t(f)];
+        const Vec3 q = closest_on_triangle(p, map.fine.points[t[0]], map.fine.points[t[1]], map.fine.points[t[2]]);
+        const double d = (q - p).lengthSqr();
+        if (d < best || (d == best && f < bestT)) {
+            best = d;
+            bestQ = q;
+            bestT = f;
+        }
+    };
+    if (!boxes) {
+        for (int i = 0; i < count; ++i)
+            for (int k = map.patchOffset[size_t(baseTriangles[i])]; k < map.patchOffset[size_t(baseTriangles[i]) + 1]; ++k)
+                measure(k);
+    } else {
+        // the nearest chunk first (it sets a small best), then every chunk not beyond the best
+        thread_local std::vector<std::tuple<double, int, int>> chunks; // (box distance, chunk, its patch)
+        chunks.clear();
+        size_t nearest = 0;
+        for (int i = 0; i < count; ++i) {
+            const int T = baseTriangles[i];
+            for (int c = map.patchChunkOffset[size_t(T)]; c < map.patchChunkOffset[size_t(T) + 1]; ++c) {
+                chunks.emplace_back(box_distance2(map.patchChunkBoxes[size_t(c)], p), c, T);
+                if (std::get<0>(chunks.back()) < std::get<0>(chunks[nearest])) nearest = chunks.size() - 1;
             }
         }
+        auto visit = [&](const std::tuple<double, int, int>& ch) {
+            const auto& [d2, c, T] = ch;
+            if (d2 > best * (1.0 + 1e-9)) return;
+            const int s = map.patchOffset[size_t(T)] + kPatchChunk * (c - map.patchChunkOffset[size_t(T)]);
+            const int e = std::min(s + kPatchChunk, map.patchOffset[size_t(T) + 1]);
+            for (int k = s; k < e; ++k)
+                if (!beyond(map.patchBoxes[size_t(k)])) measure(k);
+        };
+        if (!chunks.empty()) visit(chunks[nearest]);
+        for (size_t n = 0; n < chunks.size(); ++n)
+            if (n != nearest) visit(chunks[n]);
     }
     if (fineTriangle) *fineTriangle = bestT;
     return bestQ;
@@ -707,6 +812,7 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     for (size_t T = 0; T < map.base.triangles.size(); ++T) map.patchOffset[T + 1] += map.patchOffset[T];
     map.patchTris.resize(pairs.size());
     for (size_t k = 0; k < pairs.size(); ++k) map.patchTris[k] = pairs[k].second;
+    patch_boxes(map);
 
     st.baseTriangles = map.base.triangleCount();
     st.baseVertices = map.base.vertexCount();

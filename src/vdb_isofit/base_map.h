@@ -87,7 +87,18 @@ struct BaseMap
                                            ///< point in its base triangle
     std::vector<int> patchOffset;          ///< CSR over base triangles: patch of T = patchTris[offset[T]..offset[T+1])
     std::vector<int> patchTris;            ///< fine triangle indices
+    /// The search structure of closest_on_patches(), filled by build_base_map() (which orders each patch's
+    /// triangles spatially); empty (a map built by hand) = every triangle is measured. Boxes are (low, high
+    /// corner), world units: one per patchTris entry's fine triangle, and one per chunk of kPatchChunk
+    /// consecutive entries of a patch (CSR over base triangles: chunks of T =
+    /// patchChunkBoxes[patchChunkOffset[T]..patchChunkOffset[T+1]), the last one of a patch may be shorter).
+    std::vector<std::array<Vec3, 2>> patchBoxes;
+    std::vector<int> patchChunkOffset;
+    std::vector<std::array<Vec3, 2>> patchChunkBoxes;
 };
+
+/// Patch triangles per chunk box of BaseMap::patchChunkBoxes.
+constexpr int kPatchChunk = 8;
 
 /// Build the base mesh and map from a closed, manifold, oriented fine mesh (throws InputError otherwise,
 /// OptionError for options out of range). The base has the fine mesh's components and genus; its vertices
@@ -95,7 +106,11 @@ struct BaseMap
 BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& options = {}, BaseMapStats* stats = nullptr);
 
 /// Closest point to p on the union of the patches of the listed base triangles (world units). Writes the
-/// fine triangle it lies in to *fineTriangle when given. Thread-safe (read-only). Cost O(patch triangles).
+/// fine triangle it lies in to *fineTriangle when given (the nearest, the lowest index among equally near
+/// ones). Thread-safe (read-only). Cost: one box test per chunk of the patches, point-triangle tests only in
+/// the chunks and triangles whose box is nearer than the best so far (BaseMap::patchBoxes; measured on the
+/// hand level set: 29 chunk boxes, 33 triangle boxes and 7.7 point-triangle tests a call, where measuring
+/// every triangle was 226).
 Vec3 closest_on_patches(const BaseMap& map, const int* baseTriangles, int count, const Vec3& p,
                         int* fineTriangle = nullptr);
 
