@@ -140,6 +140,15 @@ CrossingIndex::CrossingIndex(const std::vector<Vec3>& crossings, const std::vect
     mStart.assign(slots, 0);
     mCount.assign(slots, 0);
     mOrder.resize(n);
+    // Copies in bucket order: read through mOrder, every crossing a guard test enumerated (45 a test on the
+    // MRI brain's base, 15 of them in the box) was a miss in arrays of the whole surface's crossings; the
+    // brain's base improvement took 11.2 s that way, 9.4 s with the copies (same meshes).
+    mSortedX.resize(n);
+    mSortedD.resize(n);
+    for (size_t k = 0; k < n; ++k) {
+        mSortedX[k] = crossings[size_t(keyed[k].second)];
+        mSortedD[k] = outward[size_t(keyed[k].second)];
+    }
     for (size_t i = 0; i < n;) {
         size_t e = i;
         while (e < n && keyed[e].first == keyed[i].first) {
@@ -225,13 +234,9 @@ bool CoverageGuard::keeps(const std::vector<Corners>& before, const std::vector<
     bool ok = true;
     // Only triangles facing the crossing's side count: the crossings of the other wall of a narrow gap are
     // within the bound of this wall's triangles but are covered by their own.
-    const std::vector<Vec3>& X = mIndex.crossings();
-    const std::vector<Vec3>& D = mIndex.outward();
-    mIndex.forEachNear(lo, hi, [&](int i) {
+    mIndex.forEachNear(lo, hi, [&](int i, const Vec3& c, const Vec3& out) {
         if (!ok && !failing) return;
-        const Vec3& c = X[size_t(i)];
         if (c[0] < lo[0] || c[1] < lo[1] || c[2] < lo[2] || c[0] > hi[0] || c[1] > hi[1] || c[2] > hi[2]) return;
-        const Vec3& out = D[size_t(i)];
         double best = b2; // only distances within the bound matter
         bool near = false;
         for (const Prepared& t : B) {

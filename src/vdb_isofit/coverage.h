@@ -52,8 +52,9 @@ public:
     /// `crossings` (world units) and `outward` (surface_crossings()) must outlive the index; `cell` is the
     /// bucket size, world units, > 0.
     CrossingIndex(const std::vector<Vec3>& crossings, const std::vector<Vec3>& outward, double cell);
-    /// Calls f(i) for every crossing i in a bucket overlapping the box [lo, hi] (world units): a superset
-    /// of the crossings in the box, in ascending bucket, then index, order.
+    /// Calls f(i, position, outward) for every crossing i in a bucket overlapping the box [lo, hi] (world
+    /// units): a superset of the crossings in the box, in ascending bucket, then index, order. The index
+    /// keeps the positions and directions in that order, so a bucket is read from contiguous memory.
     template <class F> void forEachNear(const Vec3& lo, const Vec3& hi, F&& f) const
     {
         const long i0 = cellOf(lo[0]), i1 = cellOf(hi[0]), j0 = cellOf(lo[1]), j1 = cellOf(hi[1]);
@@ -63,7 +64,8 @@ public:
                 for (long k = k0; k <= k1; ++k) {
                     const long slot = find(i, j, k);
                     if (slot < 0) continue;
-                    for (int n = mStart[size_t(slot)]; n < mStart[size_t(slot)] + mCount[size_t(slot)]; ++n) f(mOrder[size_t(n)]);
+                    for (int n = mStart[size_t(slot)]; n < mStart[size_t(slot)] + mCount[size_t(slot)]; ++n)
+                        f(mOrder[size_t(n)], mSortedX[size_t(n)], mSortedD[size_t(n)]);
                 }
     }
     const std::vector<Vec3>& crossings() const { return *mCrossings; }
@@ -80,6 +82,7 @@ private:
     const std::vector<Vec3>* mOutward;
     double mCell;
     std::vector<int> mOrder;            // crossing indices sorted by bucket
+    std::vector<Vec3> mSortedX, mSortedD; // their positions and outward directions in that order
     std::vector<uint64_t> mKeys;        // open addressing, 0 = empty
     std::vector<int> mStart, mCount;    // per slot: range in mOrder
     size_t mMask = 0;
