@@ -70,3 +70,24 @@ TEST_CASE("soak: where both paths miss S^0, the paper path on fewer levels reach
         CHECK((r.levels == 1 || direct));
     }
 }
+
+TEST_CASE("soak: on level 0 alone within the bound Auto does not try the topology path", "[soak][fit]")
+{
+    // Seed 120 is the one volume of seeds 1..300 whose paper fit, on level 0 alone (the topology guard
+    // refused level 1), missed S^0 only by a failed projection: 0.94 voxels, 1 failed (gcc -O2). Auto then
+    // ran the topology path too (0.98 voxels, 13 vertices off S^0) and kept the paper path; the topology
+    // path is no longer tried there (fit.cpp). In another build's floating point the paper fit may reach
+    // S^0 outright, which ends the search before it as well.
+    const SoakCase c = make_soak_case(120);
+    const SoakResult r = run_soak_case(c);
+    INFO(c.description << " | path " << r.path << " | " << r.pathReason);
+    INFO(r.failure);
+    CHECK(r.ok);
+    CHECK(r.path == "paper");
+    CHECK(r.levels == 1);
+    CHECK(r.pathReason.find("the topology path's") == std::string::npos);
+    const bool notTried = r.pathReason.find("not tried") != std::string::npos;
+    const bool reached = r.pathReason.find("the paper path reaches S^0") != std::string::npos;
+    CHECK((notTried || reached));
+    CHECK(notTried == (r.pathReason.find("misses S^0") != std::string::npos));
+}

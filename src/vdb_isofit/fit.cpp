@@ -864,6 +864,19 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             << " level(s) (max dilation changes the surface's topology)";
     else if (paper.stats.levels > 1)
         why << " (a coarse level filled a concavity the fit did not recover)";
+    // On level 0 alone (the topology guard kept no coarser level), the paper path's output is level 0's own
+    // marching-cubes surface, improved; within the bound only its failed projections miss S^0, and they lie
+    // within the bound too. The topology path would coarsen the same surface through the base map, and it was
+    // never closer on such runs (measured: the MRI brain 1.65 voxels against 1.00, aniso_head 1.41 against
+    // 1.00; of the soak's seeds 1..300 one such run, 0.98 against 0.94), for a quarter of the whole run's time
+    // (brain: 5.0 of 20 s). So it is not tried.
+    if (paper.stats.levels == 1 && paperMiss <= bound) {
+        why << "; on level 0 alone and within the bound: the topology path, a coarser map of the same surface, "
+               "not tried";
+        paper.stats.pathReason = why.str();
+        say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
+        return paper;
+    }
     auto reached = [&](const FitStats& s) {
         return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
     };
