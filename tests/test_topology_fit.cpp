@@ -9,6 +9,7 @@
 #include "vdb_isofit/base_mesh.h"
 #include "vdb_isofit/fit.h"
 #include "vdb_isofit/distance.h"
+#include "vdb_isofit/errors.h"
 #include "vdb_isofit/pyramid.h"
 #include "vdb_isofit/volume.h"
 
@@ -319,6 +320,37 @@ TEST_CASE("base map: every fine vertex over a base triangle that faces its way, 
             CHECK((q - c).length() <= 3.0 * o.maxErrorVoxels * h);
         }
     }
+}
+
+TEST_CASE("base map: the batched collapse loop makes the edits of the one-at-a-time loop", "[topology_fit]")
+{
+    // BaseMapOptions::batch entries are evaluated at once; the applied edits must be those of batch 1 (the
+    // plain loop) for any batch size. Until session 14 an edge pushed by a collapse between two later
+    // entries of the batch was taken after them: the hand level set's base map differed at 64, 256, 1024.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = two_spheres(h, 2.0);
+        const Mesh fine = extract_base_mesh(*make_volume(make_level_set_grid(shape, h)).phi);
+        BaseMapOptions o;
+        o.voxelSize = h;
+        o.batch = 1;
+        BaseMapStats st1;
+        const BaseMap one = build_base_map(fine, o, &st1);
+        for (int batch : {7, 64, 300}) {
+            o.batch = batch;
+            BaseMapStats st;
+            const BaseMap many = build_base_map(fine, o, &st);
+            INFO("voxel " << h << ", batch " << batch << ": " << st1.baseTriangles << " vs " << st.baseTriangles
+                          << " base triangles, " << st1.collapses << " vs " << st.collapses << " collapses");
+            CHECK(st.collapses == st1.collapses);
+            CHECK(many.base.triangles == one.base.triangles);
+            CHECK(many.base.points == one.base.points);
+            CHECK(many.fineFace == one.fineFace);
+        }
+    }
+    BaseMapOptions bad;
+    bad.batch = 0;
+    CHECK_THROWS_AS(build_base_map(extract_base_mesh(*make_volume(make_level_set_grid(two_spheres(1.0, 2.0), 1.0)).phi), bad),
+                    OptionError);
 }
 
 TEST_CASE("base map: the patch search structure gives the nearest point of measuring every triangle", "[topology_fit]")

@@ -634,8 +634,10 @@ public:
         // whose region (its endpoints and their triangles' vertices) an earlier entry of the batch changed is
         // evaluated again at that point, and when an applied collapse pushes an edge shorter than the next
         // entry the rest of the batch goes back to the queue. So every edit is the one the one-at-a-time loop
-        // makes: the result does not depend on the thread count (nor on kBatch).
-        constexpr size_t kBatch = 64;
+        // makes: the result does not depend on the thread count (nor on the batch size). (Until session 14
+        // only the entry right after the collapse was compared: an edge pushed between two later entries of
+        // the batch was taken after them, and the base map changed with the batch size.)
+        const size_t kBatch = size_t(opt.batch);
         tbb::enumerable_thread_specific<Scratch> scratch;
         std::vector<Decision> batch(kBatch);
         std::vector<Entry> entries;
@@ -671,7 +673,12 @@ public:
                 });
                 ++epoch;
                 size_t i = 0;
+                bool pushed = false;
+                // The smallest entry this batch pushed comes before any larger entry, and right after an
+                // equal one (a kept vertex that did not move pushes its unchanged edges again).
+                Entry minPushed;
                 while (i < entries.size() && aliveTris > target) {
+                    if (pushed && !(entries[i] < minPushed)) break;
                     Decision& d = batch[i++];
                     if (std::any_of(d.region.begin(), d.region.end(), [&](int x) { return touched[x] == epoch; }))
                         evaluate(d.a, d.b, ser, d); // the mesh changed around it: as it is now
@@ -682,13 +689,12 @@ public:
                     for (int x : d.region) touched[x] = epoch;
                     apply(d);
                     neighbours(d.kept, ser.nv);
-                    bool shorter = false;
                     for (int w : ser.nv) {
                         const Entry e((P[d.kept] - P[w]).lengthSqr(), std::min(d.kept, w), std::max(d.kept, w));
-                        shorter = shorter || (i < entries.size() && e < entries[i]);
+                        if (!pushed || e < minPushed) minPushed = e;
+                        pushed = true;
                         q.push(e);
                     }
-                    if (shorter) break;
                 }
                 for (; i < entries.size(); ++i) q.push(entries[i]); // not reached: popped again in order
             }
@@ -744,9 +750,10 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     if (!(o.voxelSize > 0) || !(o.trianglesPerBase >= 1) || !(o.maxEdgeVoxels > 0) || !(o.maxErrorVoxels > 0) ||
         !(o.maxNormalDeviationDegrees > 0 && o.maxNormalDeviationDegrees <= 180) ||
         !(o.maxTurnDegrees > 0 && o.maxTurnDegrees <= 180) || !(o.minAngleDegrees >= 0 && o.minAngleDegrees <= 60) ||
-        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0)
+        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0 || o.batch < 1)
         throw OptionError("build_base_map: need voxelSize > 0, trianglesPerBase >= 1, maxEdgeVoxels > 0, "
-                          "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds and smoothRounds >= 0");
+                          "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds and smoothRounds >= 0, "
+                          "batch >= 1");
     const ValidationReport rep = validate(fine, ValidateOptions{0.0, 180.0, false});
     if (!rep.ok()) throw InputError("build_base_map: the fine mesh must be closed, manifold and oriented: " + rep.message);
     BaseMapStats st;

@@ -26,9 +26,9 @@
 /// Then edge flips towards valence 6 and tangential smoothing of the base vertices on the fine surface
 /// (each kept only when the map stays valid), for the shape of the refined output.
 /// Fixed order (edge length, then vertex indices), the same result for any thread count: the collapse loop
-/// evaluates the next 64 queue entries in parallel, read-only, and applies them in queue order, evaluating
-/// again an entry whose region an earlier one changed (base_map.cpp), so its edits are those of the
-/// one-at-a-time loop; flips and smoothing are serial. Cost O(F log F) for the queue plus
+/// evaluates the next BaseMapOptions::batch queue entries in parallel, read-only, and applies them in queue
+/// order, evaluating again an entry whose region an earlier one changed (base_map.cpp), so its edits are
+/// those of the one-at-a-time loop; flips and smoothing are serial. Cost O(F log F) for the queue plus
 /// about 8 F ln(F / base triangles) point-triangle tests for the assignments (F fine triangles; measured 10.0M
 /// on the bunny level set, F = 273k, 3406 base triangles).
 
@@ -61,6 +61,10 @@ struct BaseMapOptions
     /// tangential smoothing rounds of the base after collapsing: a base vertex moves towards its neighbours'
     /// centroid onto the fine surface when that widens its fan's smallest angle and keeps the map, >= 0
     int smoothRounds = 4;
+    /// queue entries the collapse loop evaluates at once (in parallel, read-only), >= 1; the result is that
+    /// of the one-at-a-time loop (1) for any value, only the time depends on it (hand level set, MC + base
+    /// map + topology fit, 2 threads: 1 4.2-5.1 s, 8 3.6 s, 16 3.5-3.6 s, 32 3.5-3.6 s, 64 3.7-3.8 s)
+    int batch = 16;
 };
 
 struct BaseMapStats
