@@ -629,17 +629,17 @@ public:
     void run(size_t target)
     {
         using Entry = std::tuple<double, int, int>;
-        // The collapse loop pops edges shortest first. It evaluates the next kBatch entries at once, read-only
+        // The collapse loop pops edges shortest first. It evaluates the next `batch` entries at once, read-only
         // and in parallel, against the mesh as it is, then applies them one by one in queue order: an entry
         // whose region (its endpoints and their triangles' vertices) an earlier entry of the batch changed is
-        // evaluated again at that point, and when an applied collapse pushes an edge shorter than the next
-        // entry the rest of the batch goes back to the queue. So every edit is the one the one-at-a-time loop
+        // evaluated again at that point, and once an edge the batch's collapses pushed is not above the next
+        // entry, the rest of the batch goes back to the queue. So every edit is the one the one-at-a-time loop
         // makes: the result does not depend on the thread count (nor on the batch size). (Until session 14
         // only the entry right after the collapse was compared: an edge pushed between two later entries of
         // the batch was taken after them, and the base map changed with the batch size.)
-        const size_t kBatch = size_t(opt.batch);
+        const size_t batchSize = size_t(opt.batch);
         tbb::enumerable_thread_specific<Scratch> scratch;
-        std::vector<Decision> batch(kBatch);
+        std::vector<Decision> batch(batchSize);
         std::vector<Entry> entries;
         std::vector<unsigned> touched(P.size(), 0);
         unsigned epoch = 0;
@@ -659,7 +659,7 @@ public:
             std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q(std::greater<Entry>(), std::move(edges));
             while (!q.empty() && aliveTris > target) {
                 entries.clear();
-                while (!q.empty() && entries.size() < kBatch) {
+                while (!q.empty() && entries.size() < batchSize) {
                     const Entry e = q.top();
                     q.pop();
                     // a removed vertex stays removed: such an entry is dropped here as the one-at-a-time loop

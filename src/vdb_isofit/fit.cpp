@@ -869,8 +869,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // within the bound too. The topology path would coarsen the same surface through the base map, and it was
     // never closer on such runs (measured: the MRI brain 1.65 voxels against 1.00, aniso_head 1.41 against
     // 1.00; of the soak's seeds 1..300 one such run, 0.98 against 0.94), for a quarter of the whole run's time
-    // (brain: 5.0 of 20 s). So it is not tried.
-    if (paper.stats.levels == 1 && paperMiss <= bound) {
+    // (brain: 5.0 of 20 s). So it is not tried (unless the output keeps a folded edge).
+    if (paper.stats.levels == 1 && paperMiss <= bound && paper.stats.foldedEdgesAfterRepair == 0) {
         why << "; on level 0 alone and within the bound: the topology path, a coarser map of the same surface, "
                "not tried";
         paper.stats.pathReason = why.str();
