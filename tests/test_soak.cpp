@@ -6,6 +6,9 @@
 #include "mesh_fixtures.h"
 #include "soak.h"
 
+#include "vdb_isofit/fit.h"
+#include "vdb_isofit/volume.h"
+
 #include <catch2/catch.hpp>
 
 using namespace vdb_isofit;
@@ -76,18 +79,28 @@ TEST_CASE("soak: on level 0 alone within the bound Auto does not try the topolog
     // Seed 120 is the one volume of seeds 1..300 whose paper fit, on level 0 alone (the topology guard
     // refused level 1), missed S^0 only by a failed projection: 0.94 voxels, 1 failed (gcc -O2). Auto then
     // ran the topology path too (0.98 voxels, 13 vertices off S^0) and kept the paper path; the topology
-    // path is no longer tried there (fit.cpp). In another build's floating point the paper fit may reach
-    // S^0 outright, which ends the search before it as well.
+    // path is no longer tried there (fit.cpp). One level is asked for here: the clang -O1 sanitizer build
+    // gives this volume two levels (the level rule's rounding) and another route. Where that build's
+    // floating point lets the one-level fit reach S^0 outright, the search ends before the topology path too.
     const SoakCase c = make_soak_case(120);
-    const SoakResult r = run_soak_case(c);
-    INFO(c.description << " | path " << r.path << " | " << r.pathReason);
-    INFO(r.failure);
-    CHECK(r.ok);
-    CHECK(r.path == "paper");
-    CHECK(r.levels == 1);
-    CHECK(r.pathReason.find("the topology path's") == std::string::npos);
-    const bool notTried = r.pathReason.find("not tried") != std::string::npos;
-    const bool reached = r.pathReason.find("the paper path reaches S^0") != std::string::npos;
+    VolumeOptions vo;
+    vo.iso = c.iso;
+    const Volume vol = make_volume(c.grid, vo);
+    ExtractOptions eo;
+    eo.pyramid.levels = 1;
+    const FitResult r = extract(vol, eo);
+    ExtractOptions paperOnly = eo;
+    paperOnly.path = FitPath::Paper;
+    const FitResult paper = extract(vol, paperOnly);
+    INFO(c.description << " | path " << r.stats.path << " | " << r.stats.pathReason);
+    CHECK(r.stats.path == "paper");
+    CHECK(r.stats.levels == 1);
+    CHECK(r.stats.topologyMaxErrorVoxels < 0.0); // not run
+    CHECK(r.stats.pathReason.find("the topology path's") == std::string::npos);
+    const bool notTried = r.stats.pathReason.find("not tried") != std::string::npos;
+    const bool reached = r.stats.pathReason.find("the paper path reaches S^0") != std::string::npos;
     CHECK((notTried || reached));
-    CHECK(notTried == (r.pathReason.find("misses S^0") != std::string::npos));
+    CHECK(notTried == (paper.stats.projectionFailures > 0));
+    CHECK(r.mesh.points == paper.mesh.points);
+    CHECK(r.mesh.triangles == paper.mesh.triangles);
 }
