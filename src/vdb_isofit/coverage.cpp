@@ -142,7 +142,8 @@ CrossingIndex::CrossingIndex(const std::vector<Vec3>& crossings, const std::vect
     mOrder.resize(n);
     // Copies in bucket order: read through mOrder, every crossing a guard test enumerated (45 a test on the
     // MRI brain's base, 15 of them in the box) was a miss in arrays of the whole surface's crossings; the
-    // brain's base improvement took 11.2 s that way, 9.4 s with the copies (same meshes).
+    // brain's base improvement took 10.0 s that way, 9.4 s with the copies (same meshes; means of 3
+    // interleaved runs).
     mSortedX.resize(n);
     mSortedD.resize(n);
     for (size_t k = 0; k < n; ++k) {
