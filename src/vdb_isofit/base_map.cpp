@@ -65,16 +65,19 @@ void patch_boxes(BaseMap& map)
     map.patchBoxes.resize(map.patchTris.size());
     map.patchChunkBoxes.resize(size_t(map.patchChunkOffset[nT]));
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nT, 64), [&](const tbb::blocked_range<size_t>& r) {
-        std::vector<std::pair<uint64_t, int>> keyed;
+        // each triangle's box once: it feeds the patch box, the Morton key and the stored boxes
+        std::vector<std::array<Vec3, 2>> boxes;
+        std::vector<std::pair<uint64_t, int>> keyed; // (Morton code, index into boxes)
         for (size_t T = r.begin(); T != r.end(); ++T) {
             const int k0 = map.patchOffset[T], k1 = map.patchOffset[T + 1];
             if (k0 == k1) continue;
-            std::array<Vec3, 2> all = triBox(map.patchTris[size_t(k0)]);
-            for (int k = k0 + 1; k < k1; ++k) extend(all, triBox(map.patchTris[size_t(k)]));
+            boxes.clear();
+            for (int k = k0; k < k1; ++k) boxes.push_back(triBox(map.patchTris[size_t(k)]));
+            std::array<Vec3, 2> all = boxes[0];
+            for (size_t i = 1; i < boxes.size(); ++i) extend(all, boxes[i]);
             keyed.clear();
-            for (int k = k0; k < k1; ++k) {
-                const int f = map.patchTris[size_t(k)];
-                const std::array<Vec3, 2> b = triBox(f);
+            for (int i = 0; i < k1 - k0; ++i) {
+                const std::array<Vec3, 2>& b = boxes[size_t(i)];
                 uint64_t code = 0;
                 for (int d = 0; d < 3; ++d) {
                     const double ext = all[1][d] - all[0][d];
@@ -82,12 +85,16 @@ void patch_boxes(BaseMap& map)
                     const uint64_t q = uint64_t(std::min(1023.0, std::max(0.0, u * 1023.0)));
                     for (int bit = 0; bit < 10; ++bit) code |= ((q >> bit) & 1u) << (3 * bit + d);
                 }
-                keyed.emplace_back(code, f);
+                keyed.emplace_back(code, i);
             }
+            // the order among equal codes does not matter: closest_on_patches() answers the nearest triangle with
+            // the lowest index in any order
             std::sort(keyed.begin(), keyed.end());
+            std::vector<int> tris(map.patchTris.begin() + k0, map.patchTris.begin() + k1);
             for (int k = k0; k < k1; ++k) {
-                map.patchTris[size_t(k)] = keyed[size_t(k - k0)].second;
-                map.patchBoxes[size_t(k)] = triBox(map.patchTris[size_t(k)]);
+                const int i = keyed[size_t(k - k0)].second;
+                map.patchTris[size_t(k)] = tris[size_t(i)];
+                map.patchBoxes[size_t(k)] = boxes[size_t(i)];
             }
             for (int c = map.patchChunkOffset[T]; c < map.patchChunkOffset[T + 1]; ++c) {
                 const int s = k0 + kPatchChunk * (c - map.patchChunkOffset[T]), e = std::min(s + kPatchChunk, k1);

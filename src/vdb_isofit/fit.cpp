@@ -845,15 +845,18 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // soak volumes whose paper fit passes, which the topology path would fold (seeds 24, 59, 110 of 150).
     const double paperMiss = auto_miss_voxels(paper.stats);
     const double bound = o.autoMaxErrorVoxels;
+    auto keep_paper = [&](const std::string& reason) {
+        paper.stats.pathReason = reason;
+        say(o.fit, "path: paper (" + reason + ")");
+        return std::move(paper);
+    };
     if (paperMiss <= bound && paper.stats.projectionFailures == 0) {
         std::ostringstream s;
         s << "the paper path reaches S^0: max error " << std::fixed << std::setprecision(2) << paperMiss
           << " voxels <= " << bound << ", 0 failed projections";
         if (pyr.stats.refusedByGuard > 0)
             s << " (the topology guard refused " << pyr.stats.refusedByGuard << " level(s))";
-        paper.stats.pathReason = s.str();
-        say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
-        return paper;
+        return keep_paper(s.str());
     }
     std::ostringstream why;
     why << "the paper path misses S^0: max error " << std::fixed << std::setprecision(2) << paperMiss << " voxels"
@@ -873,9 +876,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (paper.stats.levels == 1 && paperMiss <= bound && paper.stats.foldedEdgesAfterRepair == 0) {
         why << "; on level 0 alone and within the bound: the topology path, a coarser map of the same surface, "
                "not tried";
-        paper.stats.pathReason = why.str();
-        say(o.fit, "path: paper (" + paper.stats.pathReason + ")");
-        return paper;
+        return keep_paper(why.str());
     }
     auto reached = [&](const FitStats& s) {
         return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;

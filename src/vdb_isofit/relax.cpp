@@ -4,6 +4,7 @@
 #include "vdb_isofit/relax.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/mesh_edit.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -111,7 +112,7 @@ RelaxStats relax(const Mesh& mesh, const Adjacency& adj, std::vector<Vec3>& poin
     std::vector<Vec3> next(m);
     std::vector<double> moved(m, 0.0);
     const int steps = options.iterations + options.shapeSteps;
-    const double creaseCos = std::cos(options.shapeMaxTurnDegrees * 3.14159265358979323846 / 180.0);
+    const double creaseCos = std::cos(options.shapeMaxTurnDegrees * detail::kPi / 180.0);
     for (int it = 0; it < steps; ++it) {
         const bool shape = it >= options.iterations;
         const std::vector<Vec3> normals = vertex_normals(mesh, adj, points, options.normals, nullptr, subset);
