@@ -45,7 +45,7 @@ struct BaseMapOptions
     double voxelSize = 1.0;               ///< world units of one voxel of the fine mesh's level; > 0
     /// stop when the base has at most this many triangles; 0 = fine triangles / trianglesPerBase
     size_t targetTriangles = 0;
-    double trianglesPerBase = 80.0;       ///< fine triangles per base triangle when targetTriangles is 0; >= 1
+    double trianglesPerBase = 66.0;       ///< fine triangles per base triangle when targetTriangles is 0; >= 1
     double maxEdgeVoxels = 12.0;          ///< no collapse makes an edge longer than this, voxels; > 0
     double maxErrorVoxels = 1.5;          ///< every fine vertex within this of its base triangle, voxels; > 0
     double maxNormalDeviationDegrees = 75.0; ///< fine vertex normal within this of its base triangle's (0..180)
