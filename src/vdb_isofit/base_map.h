@@ -45,7 +45,12 @@ struct BaseMapOptions
     double voxelSize = 1.0;               ///< world units of one voxel of the fine mesh's level; > 0
     /// stop when the base has at most this many triangles; 0 = fine triangles / trianglesPerBase
     size_t targetTriangles = 0;
-    double trianglesPerBase = 66.0;       ///< fine triangles per base triangle when targetTriangles is 0; >= 1
+    /// fine triangles per base triangle when targetTriangles is 0; >= 1. 66: the topology path's two uniform
+    /// steps (x16) then spend 24% of MC's count, nearly all of its 25% budget, and its adaptive passes the
+    /// rest: each edge where a refined region meets a coarser one leaves a valence-5 and a valence-7 vertex
+    /// (the green closure), so a large adaptive share costs regularity (docs/TOPOLOGY_PATH.md, session 15:
+    /// at 80, six mesh-derived cases 77-95% valence 6, at 66 94-96%)
+    double trianglesPerBase = 66.0;
     double maxEdgeVoxels = 12.0;          ///< no collapse makes an edge longer than this, voxels; > 0
     double maxErrorVoxels = 1.5;          ///< every fine vertex within this of its base triangle, voxels; > 0
     double maxNormalDeviationDegrees = 75.0; ///< fine vertex normal within this of its base triangle's (0..180)
