@@ -8,6 +8,7 @@
 #include <openvdb/tools/ValueTransformer.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -210,6 +211,51 @@ TEST_CASE("make_manifold repairs a non-manifold edge and a bow-tie vertex from a
         CHECK(mesh_topology(m).components == 2);
         CHECK(enclosed_volume(m) == Approx(8.0 / 3.0).epsilon(0.01));
     }
+}
+
+TEST_CASE("make_manifold welds a soup in first-occurrence order, cancels opposite pairs, drops repeats",
+          "[base_mesh]")
+{
+    // Every octahedron triangle with its own three point copies (zeros written as -0.0 in every second
+    // copy: equal coordinates), a floating triangle with its reverse (a coincident opposite pair), and a
+    // triangle with a repeated vertex.
+    const Mesh o = fixtures::octahedron();
+    std::vector<Vec3> P;
+    std::vector<Tri> T;
+    std::vector<int> firstSeen;  // octahedron vertex -> order of first appearance in the soup
+    for (size_t t = 0; t < o.triangles.size(); ++t) {
+        Tri u;
+        for (int k = 0; k < 3; ++k) {
+            Vec3 p = o.points[size_t(o.triangles[t][k])];
+            if (t % 2 == 1)
+                for (int d = 0; d < 3; ++d)
+                    if (p[d] == 0.0) p[d] = -0.0;
+            u[k] = int(P.size());
+            P.push_back(p);
+            if (std::find(firstSeen.begin(), firstSeen.end(), o.triangles[t][k]) == firstSeen.end())
+                firstSeen.push_back(o.triangles[t][k]);
+        }
+        T.push_back(u);
+    }
+    const int f = int(P.size());
+    P.push_back(Vec3(5, 0, 0));
+    P.push_back(Vec3(6, 0, 0));
+    P.push_back(Vec3(5, 1, 0));
+    T.push_back(Tri{f, f + 1, f + 2});
+    T.push_back(Tri{f + 1, f, f + 2});
+    T.push_back(Tri{0, 1, 0});
+    BaseMeshStats st;
+    const Mesh m = make_manifold(P, T, 1.0, {}, &st);
+    REQUIRE_NOTHROW(require_valid(m, "soup"));
+    CHECK(st.weldedVertices == 24 - 6);
+    CHECK(st.droppedRepeated == 1);
+    CHECK(st.cancelledPairs == 1);
+    CHECK(m.triangles.size() == 8);
+    CHECK(enclosed_volume(m) == Approx(4.0 / 3.0));
+    // the welded points keep the order of their first occurrence (the floating triangle's, unreferenced
+    // once cancelled, are dropped)
+    REQUIRE(m.points.size() == 6);
+    for (size_t i = 0; i < 6; ++i) CHECK(m.points[i] == o.points[size_t(firstSeen[i])]);
 }
 
 TEST_CASE("make_manifold removes zero-area triangles without opening holes", "[base_mesh]")

@@ -5,11 +5,13 @@
 #include "vdb_isofit/volume.h"
 
 #include <openvdb/tools/VolumeToMesh.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <map>
 #include <set>
 #include <numeric>
 #include <string>
@@ -18,7 +20,7 @@ namespace vdb_isofit {
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using detail::kPi;
 
 struct UnionFind
 {
@@ -59,7 +61,7 @@ std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<T
             const int u = T[t][k], v = T[t][(k + 1) % 3];
             hes.push_back({std::min(u, v), std::max(u, v), int(3 * t + k)});
         }
-    std::sort(hes.begin(), hes.end(), [](const HE& x, const HE& y) {
+    tbb::parallel_sort(hes.begin(), hes.end(), [](const HE& x, const HE& y) {
         return std::tie(x.a, x.b, x.h) < std::tie(y.a, y.b, y.h);
     });
     std::vector<int> twin(3 * T.size(), -1);
@@ -68,6 +70,16 @@ std::vector<int> pair_half_edges(const std::vector<Vec3>& P, const std::vector<T
         size_t j = i;
         while (j < hes.size() && hes[j].a == hes[i].a && hes[j].b == hes[i].b) ++j;
         const int a = hes[i].a, b = hes[i].b;
+        if (j - i == 2) {
+            // the common case, without the general path's allocations: one use in each direction
+            const int h0 = hes[i].h, h1 = hes[i + 1].h;
+            if ((T[size_t(h0 / 3)][h0 % 3] == a) != (T[size_t(h1 / 3)][h1 % 3] == a)) {
+                twin[size_t(h0)] = h1;
+                twin[size_t(h1)] = h0;
+                i = j;
+                continue;
+            }
+        }
         // forward: a -> b, backward: b -> a
         std::vector<int> fwd, bwd;
         for (size_t k = i; k < j; ++k) {
@@ -144,21 +156,42 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
         throw OptionError("extract_base_mesh: copyOffsetVoxels must be in (0, 0.25] and minAreaVoxels2 >= 0");
     const double minArea = opt.minAreaVoxels2 * voxelSize * voxelSize;
 
-    // 2. weld exact duplicates (first occurrence keeps its index order)
+    // 2. weld exact duplicates (first occurrence keeps its index order). A sort of the indices by
+    //    coordinates (then index) finds each point's first equal. Steps 2-5 work on sorted arrays, not
+    //    std::maps: with maps (node allocations for every point, triangle and edge) the stage took 0.50 s on
+    //    the hand level set's 294k triangles, marching cubes 0.03 of it; with sorts 0.29 s, the same mesh.
     std::vector<Vec3> P;
     std::vector<int> remap(inPoints.size());
     {
-        std::map<std::array<double, 3>, int> seen;
-        for (size_t i = 0; i < inPoints.size(); ++i) {
-            const std::array<double, 3> key{inPoints[i][0], inPoints[i][1], inPoints[i][2]};
-            auto it = seen.find(key);
-            if (it == seen.end()) {
-                it = seen.emplace(key, int(P.size())).first;
-                P.push_back(inPoints[i]);
-            }
-            remap[i] = it->second;
+        const size_t n = inPoints.size();
+        std::vector<int> order(n);
+        std::iota(order.begin(), order.end(), 0);
+        auto coordLess = [&](int i, int j) {
+            const Vec3 &a = inPoints[size_t(i)], &b = inPoints[size_t(j)];
+            for (int d = 0; d < 3; ++d)
+                if (a[d] < b[d]) return true;
+                else if (b[d] < a[d]) return false;
+            return false;
+        };
+        tbb::parallel_sort(order.begin(), order.end(), [&](int i, int j) {
+            return coordLess(i, j) || (!coordLess(j, i) && i < j);
+        });
+        std::vector<int> first(n);  // the smallest index with the same coordinates
+        for (size_t k = 0; k < n;) {
+            size_t e = k + 1;
+            while (e < n && !coordLess(order[k], order[e])) ++e;
+            for (size_t m = k; m < e; ++m) first[size_t(order[m])] = order[k];
+            k = e;
         }
-        st.weldedVertices = inPoints.size() - P.size();
+        for (size_t i = 0; i < n; ++i) {
+            if (first[i] == int(i)) {
+                remap[i] = int(P.size());
+                P.push_back(inPoints[i]);
+            } else {
+                remap[i] = remap[size_t(first[i])];
+            }
+        }
+        st.weldedVertices = n - P.size();
     }
     // 4. drop repeated-vertex triangles, cancel coincident opposite pairs
     std::vector<Tri> T;
@@ -172,24 +205,39 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
         T.push_back(t);
     }
     {
-        // key: sorted vertex triple; parity tells the orientation
-        std::map<std::array<int, 3>, std::vector<size_t>> byKey[2];
-        for (size_t t = 0; t < T.size(); ++t) {
-            std::array<int, 3> k{T[t][0], T[t][1], T[t][2]};
-            // rotate so the smallest is first; then orientation = whether the rest is increasing
-            const int m = int(std::min_element(k.begin(), k.end()) - k.begin());
-            std::rotate(k.begin(), k.begin() + m, k.end());
-            const int parity = k[1] < k[2] ? 0 : 1;
-            if (parity) std::swap(k[1], k[2]);
-            byKey[parity][k].push_back(t);
-        }
+        // key: the vertex triple rotated to start at its smallest, the other two sorted; parity tells the
+        // orientation. Sorted by (key, parity, triangle), the i-th triangle of one orientation cancels the
+        // i-th of the other.
+        struct Keyed
+        {
+            std::array<int, 3> k;
+            int parity;
+            size_t t;
+        };
+        std::vector<Keyed> keyed(T.size());
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, T.size(), 4096), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t t = r.begin(); t != r.end(); ++t) {
+                std::array<int, 3> k{T[t][0], T[t][1], T[t][2]};
+                const int m = int(std::min_element(k.begin(), k.end()) - k.begin());
+                std::rotate(k.begin(), k.begin() + m, k.end());
+                const int parity = k[1] < k[2] ? 0 : 1;
+                if (parity) std::swap(k[1], k[2]);
+                keyed[t] = Keyed{k, parity, t};
+            }
+        });
+        tbb::parallel_sort(keyed.begin(), keyed.end(), [](const Keyed& x, const Keyed& y) {
+            return std::tie(x.k, x.parity, x.t) < std::tie(y.k, y.parity, y.t);
+        });
         std::vector<char> drop(T.size(), 0);
-        for (auto& [k, list0] : byKey[0]) {
-            auto it = byKey[1].find(k);
-            if (it == byKey[1].end()) continue;
-            const size_t n = std::min(list0.size(), it->second.size());
-            for (size_t i = 0; i < n; ++i) drop[list0[i]] = drop[it->second[i]] = 1;
+        for (size_t i = 0; i < keyed.size();) {
+            size_t e = i + 1;
+            while (e < keyed.size() && keyed[e].k == keyed[i].k) ++e;
+            size_t mid = i;
+            while (mid < e && keyed[mid].parity == 0) ++mid;
+            const size_t n = std::min(mid - i, e - mid);
+            for (size_t q = 0; q < n; ++q) drop[keyed[i + q].t] = drop[keyed[mid + q].t] = 1;
             st.cancelledPairs += n;
+            i = e;
         }
         std::vector<Tri> kept;
         for (size_t t = 0; t < T.size(); ++t)
@@ -262,20 +310,29 @@ Mesh make_manifold(const std::vector<Vec3>& inPoints, const std::vector<Tri>& in
             if (fanCount[v] > 1) ++st.repairedVertices;
         outP.swap(newPoints);
         outT.swap(T2);
-        // any edge still with more than two triangles? (count undirected edges of the result)
-        std::map<std::pair<int, int>, int> count;
+        // any edge still with more than two triangles? (count undirected edges of the result, by a sort)
+        std::vector<uint64_t> edges;
+        edges.reserve(3 * outT.size());
         for (const Tri& t : outT)
-            for (int k = 0; k < 3; ++k)
-                ++count[{std::min(t[k], t[(k + 1) % 3]), std::max(t[k], t[(k + 1) % 3])}];
+            for (int k = 0; k < 3; ++k) {
+                const uint64_t a = uint32_t(std::min(t[k], t[(k + 1) % 3])), b = uint32_t(std::max(t[k], t[(k + 1) % 3]));
+                edges.push_back(a << 32 | b);
+            }
+        tbb::parallel_sort(edges.begin(), edges.end());
         bool again = false;
-        for (const auto& [e, n] : count)
-            if (n > 2) {
-                const std::pair<int, int> oe{std::min(origin[e.first], origin[e.second]),
-                                             std::max(origin[e.first], origin[e.second])};
+        for (size_t i = 0; i < edges.size();) {
+            size_t e = i + 1;
+            while (e < edges.size() && edges[e] == edges[i]) ++e;
+            if (e - i > 2) {
+                const int u = int(edges[i] >> 32), v = int(edges[i] & 0xffffffffu);
+                const std::pair<int, int> oe{std::min(origin[size_t(u)], origin[size_t(v)]),
+                                             std::max(origin[size_t(u)], origin[size_t(v)])};
                 if (alternate.count(oe)) alternate.erase(oe);
                 else alternate.insert(oe);
                 again = true;
             }
+            i = e;
+        }
         if (!again) break;
         if (attempt == 3)
             throw InternalError("extract_base_mesh: could not resolve a non-manifold edge of the marching "
