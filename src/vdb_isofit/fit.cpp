@@ -578,16 +578,15 @@ void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStar
 }
 
 /// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
-FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                        const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
-                        const std::vector<Vec3>& outward0)
+/// The paper path's base mesh (paper section 4.1): marching cubes on the pyramid's coarsest level, the
+/// short-edge decimation, and (beyond the paper) the coarsening of a guard-limited level-0 base and the
+/// improvement. Fills the base figures of `st`; `index`: S^0's crossings for a one-level run's guard (else
+/// null). Returns the base; `coarsened` tells whether the guard-limited coarsening ran.
+Mesh paper_base_mesh(const Pyramid& pyr, const std::vector<LevelField>& fields, const ExtractOptions& o,
+                     const CrossingIndex* index, FitStats& st, bool& coarsened)
 {
-    FitResult res = start_result(volume, pyr);
-    FitStats& st = res.stats;
     const FitOptions& fo = o.fit;
-    const int L = st.levels - 1;
-    st.path = "paper";
-
+    const int L = int(pyr.levels.size()) - 1;
     auto t0 = Clock::now();
     BaseMeshStats bs;
     Mesh base = extract_base_mesh(*pyr.levels.back(), o.baseMesh, &bs);
@@ -596,12 +595,6 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         throw NoSurfaceError("the iso-surface is empty at the coarsest level " + std::to_string(L) +
                              " (try fewer --levels or another --iso)");
     st.baseTrianglesRaw = base.triangleCount();
-
-    // A one-level run's base is level 0's marching cubes: its improvement and fit are held to S^0's
-    // crossings (coverage.h), indexed once for both.
-    const bool guarded = L == 0 && (o.improve.coverageBoundVoxels > 0 || o.fit.coverageBoundVoxels > 0);
-    std::optional<CrossingIndex> index;
-    if (guarded) index.emplace(crossings0, outward0, crossing_cell(fields[0].voxelSize));
 
     t0 = Clock::now();
     DecimateOptions dopt = o.decimate;
@@ -653,7 +646,7 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
         // on a level-0 base it keeps patches from turning inside out (MRI brain: 1331 -> 91 output triangles
         // facing against grad phi^0 by more than 120 degrees).
         if (L > 0) io.keepOrientation = false;
-        const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io, guarded ? &*index : nullptr);
+        const ImproveStats is = improve_base_mesh(base, *pyr.levels.back(), io, index);
         st.secondsImprove = seconds_since(t0);
         std::ostringstream s;
         s << "base mesh improvement: " << is.flips << " flips, " << is.splits << " splits, " << is.collapses
@@ -675,10 +668,32 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
           << st.secondsBaseMesh + st.secondsDecimate + st.secondsImprove << " s";
         say(fo, s.str());
     }
+    coarsened = coarsen;
+    return base;
+}
+
+FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
+                        const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
+                        const std::vector<Vec3>& outward0)
+{
+    FitResult res = start_result(volume, pyr);
+    FitStats& st = res.stats;
+    const FitOptions& fo = o.fit;
+    const int L = st.levels - 1;
+    st.path = "paper";
+
+    // A one-level run's base is level 0's marching cubes: its improvement and fit are held to S^0's
+    // crossings (coverage.h), indexed once for both.
+    const bool guarded = L == 0 && (o.improve.coverageBoundVoxels > 0 || o.fit.coverageBoundVoxels > 0);
+    std::optional<CrossingIndex> index;
+    if (guarded) index.emplace(crossings0, outward0, crossing_cell(fields[0].voxelSize));
+
+    bool coarsen = false;
+    const Mesh base = paper_base_mesh(pyr, fields, o, guarded ? &*index : nullptr, st, coarsen);
     res.baseMesh = base;
     res.baseMesh.vertexLevel.assign(base.vertexCount(), 0);
 
-    t0 = Clock::now();
+    const auto t0 = Clock::now();
     Hierarchy h(base);
     FitOptions fob = fo;
     if (coarsen) {
