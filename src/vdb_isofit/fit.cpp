@@ -577,7 +577,6 @@ void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStar
     res.stats.secondsTotal = seconds_since(tStart) + res.stats.secondsRead + res.stats.secondsPrepare;
 }
 
-/// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
 /// The paper path's base mesh (paper section 4.1): marching cubes on the pyramid's coarsest level, the
 /// short-edge decimation, and (beyond the paper) the coarsening of a guard-limited level-0 base and the
 /// improvement. Fills the base figures of `st`; `index`: S^0's crossings for a one-level run's guard (else
@@ -672,6 +671,7 @@ Mesh paper_base_mesh(const Pyramid& pyr, const std::vector<LevelField>& fields, 
     return base;
 }
 
+/// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
 FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
                         const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
                         const std::vector<Vec3>& outward0)
