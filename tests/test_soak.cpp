@@ -104,3 +104,21 @@ TEST_CASE("soak: on level 0 alone within the bound Auto does not try the topolog
     CHECK(r.mesh.points == paper.mesh.points);
     CHECK(r.mesh.triangles == paper.mesh.triangles);
 }
+
+TEST_CASE("soak: the topology fit's moves sent back by a turned triangle take part of the move instead",
+          "[soak][topology]")
+{
+    // Seed 505's topology path left 32 vertices off S^0 (gcc -O2) where a move to the patch turned a
+    // triangle over and undo_flips() kept a split's midpoint; with the half and quarter moves none is left
+    // (topology_fit.cpp, undo_turned()). Seeds 1..1000: 86 -> 20 vertices off S^0 over all topology fits.
+    const SoakCase c = make_soak_case(505);
+    VolumeOptions vo;
+    vo.iso = c.iso;
+    const Volume vol = make_volume(c.grid, vo);
+    ExtractOptions eo;
+    eo.path = FitPath::Topology;
+    const FitResult r = extract(vol, eo);
+    INFO(c.description << " | " << r.stats.projectionFailures << " off S^0, max " << r.stats.error.maxVoxels);
+    REQUIRE_NOTHROW(require_valid(r.mesh, "seed 505, topology path"));
+    CHECK(r.stats.projectionFailures <= 3);
+}

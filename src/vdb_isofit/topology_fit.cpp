@@ -211,6 +211,31 @@ public:
         return offRepaired.size();
     }
 
+    /// undo_flips() against `before`, then the vertices it sent back try half and a quarter of their move
+    /// (each again undone where it turns a triangle over). Returns undo_flips()' first count. Why: a vertex
+    /// sent back stays where it was, for a split's new vertex the edge midpoint, which at a thin feature is
+    /// voxels off S^0 (armadillo_fog: 40 vertices left off S^0 by up to 8.8 voxels, at a claw whose edges
+    /// are 0.1-2 voxels). Part of the move keeps the star unturned and brings the vertex near its patch, so
+    /// the next placement reaches it (armadillo_fog: 4 left off S^0, max against the primal reference 1.83
+    /// -> 0.89 voxels, under 30 degrees 0.72 -> 0.35%; armadillo_ls 44 -> 0 off, 1.39 -> 1.22 voxels).
+    size_t undo_turned(const std::vector<Vec3>& before)
+    {
+        std::vector<Vec3>& P = h.points();
+        const std::vector<Vec3> target = P;
+        const size_t undone = undo_flips(h.mesh(), P, before);
+        if (undone == 0) return 0;
+        for (const double part : {0.5, 0.25}) {
+            std::vector<int> back;
+            for (size_t v = 0; v < P.size(); ++v)
+                if (P[v] == before[v] && target[v] != before[v]) back.push_back(int(v));
+            if (back.empty()) break;
+            const std::vector<Vec3> now = P;
+            for (const int v : back) P[size_t(v)] = before[size_t(v)] + (target[size_t(v)] - before[size_t(v)]) * part;
+            undo_flips(h.mesh(), P, now);
+        }
+        return undone;
+    }
+
     void relaxRounds()
     {
         for (int r = 0; r < o.relaxRounds; ++r) {
@@ -219,7 +244,7 @@ public:
             const Adjacency adj = Adjacency::build(m);
             relax(m, adj, h.points(), o.relaxation);
             placeAll();
-            st.undone += undo_flips(m, h.points(), before);
+            st.undone += undo_turned(before);
         }
     }
 
@@ -228,7 +253,7 @@ public:
         vp.build(h);
         const std::vector<Vec3> before = h.points();
         place(h.newVertices());
-        st.undone += undo_flips(h.mesh(), h.points(), before);
+        st.undone += undo_turned(before);
         require_valid(h.mesh(), "topology_fit: after refinement", ValidateOptions{0.0, 180.0, false});
     }
 

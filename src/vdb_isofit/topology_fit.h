@@ -12,7 +12,7 @@
 ///   from (so on the right sheet), then snapped onto S^0 by Newton steps on phi^0 only when the snap stays
 ///   within snapMaxVoxels and ends on a surface facing the patch's way;
 ///   after each refinement: rounds of tangential relaxation (relax.h) and the same placement, moves that
-///   turn a triangle over undone.
+///   turn a triangle over undone (and tried again at half and a quarter of their length).
 /// The output is semi-regular (the base, refined by the red-green hierarchy of hierarchy.h), has the base's
 /// topology (refinement and vertex moves never change it), and every vertex is on S^0 or on the fine mesh.
 /// Parallel per vertex into a buffer, serial splits: the same output for any thread count.
