@@ -67,10 +67,14 @@ TEST_CASE("soak: where both paths miss S^0, the paper path on fewer levels reach
         // sanitizer build four of them get one level from the start (the level rule's rounding), and the
         // paper path reaches S^0 there directly. Seed 932 reaches it directly on its two levels since the
         // base stages refuse folds (ImproveOptions::maxFoldDegrees): 0.45 voxels.
+        // Since the topology fit's partial moves (topology_fit.cpp, undo_turned()), that build's topology
+        // path reaches the bound on seed 877 (0.84 voxels, 3 vertices off S^0) and is closer than the
+        // retry (0.88): Auto keeps it, having weighed the retry. The retry still runs there.
         const bool retried = r.pathReason.find("the paper path on 1 level(s)") != std::string::npos;
         const bool direct = r.pathReason.find("the paper path reaches S^0") != std::string::npos;
+        const bool topologyCloser = r.path == "topology" && retried && r.maxErrorVoxels <= 1.0;
         CHECK((retried || direct));
-        CHECK((r.levels == 1 || direct));
+        CHECK((r.levels == 1 || direct || topologyCloser));
     }
 }
 
