@@ -262,13 +262,18 @@ SignificantTopology significant_topology(const Mesh& mesh, double speckFraction)
     return r;
 }
 
+Volume soak_volume(const SoakCase& c)
+{
+    VolumeOptions vo;
+    vo.iso = c.iso;
+    return make_volume(c.grid, vo);
+}
+
 SoakResult run_soak_case(const SoakCase& c, const std::function<void(const std::string&)>& progress, Mesh* meshOut)
 {
     SoakResult r;
     try {
-        VolumeOptions vo;
-        vo.iso = c.iso;
-        const Volume vol = make_volume(c.grid, vo);
+        const Volume vol = soak_volume(c);
 
         // Reference: full-resolution marching cubes of phi^0 (the input's side, volume.h), quads split.
         const IsoPolygons mc = marching_cubes(*vol.phi, 0.0);

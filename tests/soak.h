@@ -11,6 +11,7 @@
 /// The CTest test_soak.cpp runs 30 seeds; tests/soak_main.cpp (vdb_isofit_soak, scripts/soak.sh) any range.
 
 #include "vdb_isofit/mesh.h"
+#include "vdb_isofit/volume.h"
 
 #include <openvdb/openvdb.h>
 
@@ -53,6 +54,9 @@ struct SoakResult
     std::string path, pathReason;  ///< the path extract() kept (FitStats::path) and why
     size_t foldedBeforeRepair = 0, foldedAfterRepair = 0; ///< FitStats' fold-repair figures of that path
 };
+
+/// The case's volume as extract() takes it (make_volume() at the case's iso, default VolumeOptions).
+Volume soak_volume(const SoakCase& c);
 
 /// Mesh the case with default ExtractOptions and check it (see the file comment). Never throws: an
 /// exception is a failure with its message. `progress` (optional) receives extract()'s progress lines

@@ -87,9 +87,7 @@ TEST_CASE("soak: on level 0 alone within the bound Auto does not try the topolog
     // gives this volume two levels (the level rule's rounding) and another route. Where that build's
     // floating point lets the one-level fit reach S^0 outright, the search ends before the topology path too.
     const SoakCase c = make_soak_case(120);
-    VolumeOptions vo;
-    vo.iso = c.iso;
-    const Volume vol = make_volume(c.grid, vo);
+    const Volume vol = soak_volume(c);
     ExtractOptions eo;
     eo.pyramid.levels = 1;
     const FitResult r = extract(vol, eo);
@@ -116,9 +114,7 @@ TEST_CASE("soak: the topology fit's moves sent back by a turned triangle take pa
     // triangle over and undo_flips() kept a split's midpoint; with the half and quarter moves none is left
     // (topology_fit.cpp, undo_turned()). Seeds 1..1000: 86 -> 20 vertices off S^0 over all topology fits.
     const SoakCase c = make_soak_case(505);
-    VolumeOptions vo;
-    vo.iso = c.iso;
-    const Volume vol = make_volume(c.grid, vo);
+    const Volume vol = soak_volume(c);
     ExtractOptions eo;
     eo.path = FitPath::Topology;
     const FitResult r = extract(vol, eo);

@@ -68,6 +68,7 @@ void patch_boxes(BaseMap& map)
         // each triangle's box once: it feeds the patch box, the Morton key and the stored boxes
         std::vector<std::array<Vec3, 2>> boxes;
         std::vector<std::pair<uint64_t, int>> keyed; // (Morton code, index into boxes)
+        std::vector<int> tris;                       // the patch's triangles in their old order
         for (size_t T = r.begin(); T != r.end(); ++T) {
             const int k0 = map.patchOffset[T], k1 = map.patchOffset[T + 1];
             if (k0 == k1) continue;
@@ -90,7 +91,7 @@ void patch_boxes(BaseMap& map)
             // the order among equal codes does not matter: closest_on_patches() answers the nearest triangle with
             // the lowest index in any order
             std::sort(keyed.begin(), keyed.end());
-            std::vector<int> tris(map.patchTris.begin() + k0, map.patchTris.begin() + k1);
+            tris.assign(map.patchTris.begin() + k0, map.patchTris.begin() + k1);
             for (int k = k0; k < k1; ++k) {
                 const int i = keyed[size_t(k - k0)].second;
                 map.patchTris[size_t(k)] = tris[size_t(i)];

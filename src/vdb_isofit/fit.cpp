@@ -579,10 +579,15 @@ void finish_result(const Volume& volume, FitResult& res, Clock::time_point tStar
 
 /// The paper path's base mesh (paper section 4.1): marching cubes on the pyramid's coarsest level, the
 /// short-edge decimation, and (beyond the paper) the coarsening of a guard-limited level-0 base and the
-/// improvement. Fills the base figures of `st`; `index`: S^0's crossings for a one-level run's guard (else
-/// null). Returns the base; `coarsened` tells whether the guard-limited coarsening ran.
-Mesh paper_base_mesh(const Pyramid& pyr, const std::vector<LevelField>& fields, const ExtractOptions& o,
-                     const CrossingIndex* index, FitStats& st, bool& coarsened)
+/// improvement. Fills the base figures of `st`; `coarseVoxel`: the coarsest level's voxel size (world
+/// units); `index`: S^0's crossings for a one-level run's guard (else null).
+struct PaperBase
+{
+    Mesh mesh;
+    bool coarsened = false; ///< the guard-limited coarsening ran
+};
+PaperBase paper_base_mesh(const Pyramid& pyr, double coarseVoxel, const ExtractOptions& o, const CrossingIndex* index,
+                          FitStats& st)
 {
     const FitOptions& fo = o.fit;
     const int L = int(pyr.levels.size()) - 1;
@@ -598,7 +603,7 @@ Mesh paper_base_mesh(const Pyramid& pyr, const std::vector<LevelField>& fields, 
     t0 = Clock::now();
     DecimateOptions dopt = o.decimate;
     dopt.alpha = o.alpha;
-    dopt.voxelSize = fields.back().voxelSize;
+    dopt.voxelSize = coarseVoxel;
     decimate(base, dopt);
     st.secondsDecimate = seconds_since(t0);
     st.baseTrianglesDecimated = base.triangleCount();
@@ -667,8 +672,7 @@ Mesh paper_base_mesh(const Pyramid& pyr, const std::vector<LevelField>& fields, 
           << st.secondsBaseMesh + st.secondsDecimate + st.secondsImprove << " s";
         say(fo, s.str());
     }
-    coarsened = coarsen;
-    return base;
+    return {std::move(base), coarsen};
 }
 
 /// The paper's path: base mesh on the coarsest level, the level schedule (section 4).
@@ -688,8 +692,9 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
     std::optional<CrossingIndex> index;
     if (guarded) index.emplace(crossings0, outward0, crossing_cell(fields[0].voxelSize));
 
-    bool coarsen = false;
-    const Mesh base = paper_base_mesh(pyr, fields, o, guarded ? &*index : nullptr, st, coarsen);
+    const PaperBase pb = paper_base_mesh(pyr, fields.back().voxelSize, o, guarded ? &*index : nullptr, st);
+    const Mesh& base = pb.mesh;
+    const bool coarsen = pb.coarsened;
     res.baseMesh = base;
     res.baseMesh.vertexLevel.assign(base.vertexCount(), 0);
 

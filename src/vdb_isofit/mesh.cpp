@@ -516,7 +516,7 @@ MeshStats mesh_stats(const Mesh& mesh)
 // can turn a neighbour; `before` itself is the previous state, so this ends). Serial, fixed order:
 // deterministic. Returns the vertices restored. Used at level 0 (FitOptions::undoFlips).
 size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3>& before,
-                  const std::vector<unsigned char>* mayTurn)
+                  const std::vector<unsigned char>* mayTurn, std::vector<std::pair<int, Vec3>>* restoredMoves)
 {
     if (mayTurn && mayTurn->size() != mesh.triangles.size())
         throw InternalError("undo_flips: mayTurn has " + std::to_string(mayTurn->size()) + " entries for " +
@@ -544,6 +544,7 @@ size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& P, const std::vector<Vec3
             const Tri& t = mesh.triangles[ti];
             for (int k = 0; k < 3; ++k)
                 if (P[t[k]] != before[t[k]]) {
+                    if (restoredMoves) restoredMoves->emplace_back(t[k], P[t[k]]);
                     P[t[k]] = before[t[k]];
                     ++now;
                 }

@@ -15,6 +15,7 @@
 #include <array>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace vdb_isofit {
@@ -137,8 +138,11 @@ MeshStats mesh_stats(const Mesh& mesh);
 /// deterministic. Cost O(triangles).
 /// `mayTurn` (optional, one entry per triangle): triangles with a nonzero entry are exempt (the caller knows
 /// they faced the wrong way before, e.g. against the surface's outward normal, so turning them is a repair).
+/// `restored` (optional): appended (vertex, the position it was sent back from) for every vertex restored, in
+/// the order restored (each vertex at most once).
 size_t undo_flips(const Mesh& mesh, std::vector<Vec3>& points, const std::vector<Vec3>& before,
-                  const std::vector<unsigned char>* mayTurn = nullptr);
+                  const std::vector<unsigned char>* mayTurn = nullptr,
+                  std::vector<std::pair<int, Vec3>>* restored = nullptr);
 
 /// Undo the moves that folded an edge: every edge whose two triangles' normals are now more than
 /// foldAngleDegrees apart, and were not with the positions `before`, gets the four vertices of its two

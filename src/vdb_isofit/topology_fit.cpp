@@ -221,16 +221,16 @@ public:
     size_t undo_turned(const std::vector<Vec3>& before)
     {
         std::vector<Vec3>& P = h.points();
-        const std::vector<Vec3> target = P;
-        const size_t undone = undo_flips(h.mesh(), P, before);
+        std::vector<std::pair<int, Vec3>> sent; // (vertex, its move's target), in the order sent back
+        const size_t undone = undo_flips(h.mesh(), P, before, nullptr, &sent);
         if (undone == 0) return 0;
         for (const double part : {0.5, 0.25}) {
-            std::vector<int> back;
-            for (size_t v = 0; v < P.size(); ++v)
-                if (P[v] == before[v] && target[v] != before[v]) back.push_back(int(v));
-            if (back.empty()) break;
+            // the vertices still sent back (the others' shorter moves were kept)
+            auto back = [&](const std::pair<int, Vec3>& s) { return P[size_t(s.first)] == before[size_t(s.first)]; };
+            if (std::none_of(sent.begin(), sent.end(), back)) break;
             const std::vector<Vec3> now = P;
-            for (const int v : back) P[size_t(v)] = before[size_t(v)] + (target[size_t(v)] - before[size_t(v)]) * part;
+            for (const auto& s : sent)
+                if (back(s)) P[size_t(s.first)] = before[size_t(s.first)] + (s.second - before[size_t(s.first)]) * part;
             undo_flips(h.mesh(), P, now);
         }
         return undone;
