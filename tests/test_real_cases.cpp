@@ -221,3 +221,42 @@ TEST_CASE("real cases: a one-level fit turns fewer patches of a noisy surface in
     CHECK(against(u.mesh) > against(r.mesh));
     CHECK(validate(r.mesh).ok());
 }
+
+TEST_CASE("real cases: a one-level fit flips the folds its vertex moves leave, and its base with it",
+          "[real_cases][unfold]")
+{
+    // On an unrefined one-level fit the output's connectivity is the base mesh's, so the fold repair may
+    // flip edges (unfold.h, flip_folds(); fit.cpp). The noisy sphere at +-500 on one level, with an
+    // epsilon no triangle exceeds (no refinement): 10 folded edges after the final projection. The
+    // moves are held to a foot radius no candidate reaches, so what opens a fold here is a flip
+    // (measured: 7 flips, 10 -> 5 folded edges; with the default radius the moves open all 10).
+    const Volume vol = noisy_sphere(20.0, 500.0);
+    ExtractOptions o;
+    o.path = FitPath::Paper;
+    o.pyramid.levels = 1;
+    o.fit.epsilonVoxels = 50.0;
+    o.fit.unfold.footRadiusVoxels = 1e-9;
+    ExtractOptions noFlips = o;
+    noFlips.fit.unfold.flipPasses = 0;
+    const FitResult r = extract(vol, o), n = extract(vol, noFlips);
+    INFO("folded edges " << r.stats.foldedEdgesBeforeRepair << " -> " << r.stats.foldedEdgesAfterRepair << " ("
+                         << r.stats.foldFlips << " flipped), without flips -> " << n.stats.foldedEdgesAfterRepair);
+    REQUIRE(r.stats.levels == 1);
+    REQUIRE(n.stats.foldedEdgesAfterRepair > 0); // the case keeps folds without the flips
+    CHECK(n.stats.foldFlips == 0);
+    CHECK(r.stats.foldFlips > 0);
+    CHECK(r.stats.foldedEdgesAfterRepair < n.stats.foldedEdgesAfterRepair);
+    // unrefined: the output is the base's connectivity, before and after the flips; the base keeps its
+    // positions and takes the flipped triangles
+    CHECK(n.mesh.vertexCount() == n.baseMesh.vertexCount());
+    CHECK(n.baseMesh.triangles == n.mesh.triangles);
+    CHECK(r.baseMesh.triangles == r.mesh.triangles);
+    CHECK(r.baseMesh.points == n.baseMesh.points);
+    CHECK(r.mesh.triangles != n.mesh.triangles);
+    CHECK(r.mesh.triangleCount() == n.mesh.triangleCount());
+    ValidateOptions topologyOnly;
+    topologyOnly.checkGeometry = false;
+    CHECK(validate(r.mesh, topologyOnly).ok());
+    CHECK(validate(r.mesh).ok());
+    CHECK(r.stats.error.maxVoxels <= 1.0);
+}

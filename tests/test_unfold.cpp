@@ -97,6 +97,70 @@ TEST_CASE("unfold: the soak's pleats that the ring centroid alone left folded", 
     }
 }
 
+TEST_CASE("flip_folds flips the pleat of a vertex moved across its ring's edge, and nothing else", "[unfold]")
+{
+    for (const double h : {0.005, 1.0, 3.7}) {
+        CAPTURE(h);
+        const SphereOnS0 sp(h);
+        const LevelField& f0 = sp.f0;
+        {
+            Mesh m = sp.mesh;
+            const FoldFlipStats st = flip_folds(m, f0);
+            CHECK(st.foldedBefore == 0);
+            CHECK(st.flips == 0);
+            CHECK(m.triangles == sp.mesh.triangles);
+        }
+        // An equator vertex moved across the edge (w0, w1) of its ring, into the triangle beyond, onto S^0:
+        // its triangle (v, w0, w1) turns over. With v where it is (flip_folds() moves no vertex), the flip
+        // of (w0, w1) to (v, x) opens it: one flip, the exact fix.
+        Mesh m = sp.mesh;
+        const Adjacency adj = Adjacency::build(m);
+        const int v = 1 + 5 * 24;
+        const int s = adj.offset[v];
+        const int w0 = adj.ring[s], w1 = adj.ring[s + 1];
+        int x = -1;
+        for (int i = adj.offset[w0]; i < adj.offset[w0 + 1]; ++i) {
+            const int y = adj.ring[i];
+            if (y == v || y == w1) continue;
+            for (int j = adj.offset[w1]; j < adj.offset[w1 + 1]; ++j)
+                if (adj.ring[j] == y) x = y;
+        }
+        REQUIRE(x >= 0);
+        const Vec3 mid = 0.5 * (m.points[w0] + m.points[w1]);
+        const LevelField::Sampler smp(f0);
+        Vec3 foot;
+        REQUIRE(smp.surfaceFoot(mid + 0.3 * (m.points[x] - mid), 2.0 * h, foot));
+        m.points[v] = foot;
+        const size_t folded = count_folded_edges(m, adj, m.points, UnfoldOptions{}.foldAngleDegrees);
+        REQUIRE(folded > 0); // the fixture really folds
+        CHECK(!validate(m).ok());
+        const std::vector<Vec3> P = m.points;
+        const size_t T = m.triangleCount();
+        const FoldFlipStats st = flip_folds(m, f0);
+        CHECK(st.foldedBefore == folded);
+        CHECK(st.foldedAfter == 0);
+        CHECK(st.flips == 1);
+        CHECK(m.points == P); // connectivity only
+        CHECK(m.triangleCount() == T);
+        const Adjacency after = Adjacency::build(m);
+        CHECK(count_folded_edges(m, after, m.points, UnfoldOptions{}.foldAngleDegrees) == 0);
+        bool hasVX = false;
+        for (int i = after.offset[v]; i < after.offset[v + 1]; ++i) hasVX |= after.ring[i] == x;
+        CHECK(hasVX);
+        const ValidationReport rep = validate(m);
+        CAPTURE(rep.message);
+        CHECK(rep.ok());
+        // off: nothing changes
+        Mesh off = sp.mesh;
+        off.points = P;
+        UnfoldOptions o;
+        o.flipPasses = 0;
+        const FoldFlipStats none = flip_folds(off, f0, o);
+        CHECK(none.flips == 0);
+        CHECK(off.triangles == sp.mesh.triangles);
+    }
+}
+
 TEST_CASE("unfold options are checked", "[unfold]")
 {
     const Volume vol = make_volume(make_level_set_grid(sphere_shape(8.0), openvdb::math::Transform::createLinearTransform(1.0)));
@@ -110,5 +174,12 @@ TEST_CASE("unfold options are checked", "[unfold]")
     CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
     o = UnfoldOptions{};
     o.maxPasses = -1;
+    CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
+    o = UnfoldOptions{};
+    o.flipPasses = -1;
+    CHECK_THROWS_AS(flip_folds(m, f0, o), OptionError);
+    o = UnfoldOptions{};
+    o.flipMaxErrorVoxels = 0.0;
+    CHECK_THROWS_AS(flip_folds(m, f0, o), OptionError);
     CHECK_THROWS_AS(unfold(m, m.points, f0, o), OptionError);
 }

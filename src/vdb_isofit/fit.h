@@ -189,6 +189,7 @@ struct FitStats
     size_t foldedEdgesBeforeRepair = 0; ///< edges folded beyond FitOptions::unfold's angle after the final
                                         ///< projection, before the fold repair (unfold.h)
     size_t foldedEdgesAfterRepair = 0;  ///< ... after it
+    size_t foldFlips = 0;               ///< edges the repair flipped (unfold.h, flip_folds(): unrefined one-level fits)
     size_t uncoverUndone = 0;           ///< vertex moves undone at level 0 because they uncovered a crossing
     // output
     size_t vertices = 0, triangles = 0;

@@ -145,6 +145,7 @@ std::string stats_json(const FitStats& st)
     j.u("off_surface_vertices", st.offSurfaceVertices);
     j.u("folded_edges_before_repair", st.foldedEdgesBeforeRepair);
     j.u("folded_edges_after_repair", st.foldedEdgesAfterRepair);
+    j.u("fold_flips", st.foldFlips);
     j.u("uncover_undone", st.uncoverUndone);
     j.open("output");
     j.u("vertices", st.vertices);

@@ -11,6 +11,8 @@
 #include "vdb_isofit/unfold.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/iso_pull.h"
+#include "vdb_isofit/mesh_edit.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -78,6 +80,20 @@ std::vector<int> fold_vertices(const Mesh& mesh, const Adjacency& adj, const std
     for (size_t v = 0; v < n; ++v)
         if (mark[v]) out.push_back(int(v));
     return out;
+}
+
+void check_options(const UnfoldOptions& o)
+{
+    if (!(o.foldAngleDegrees > 90.0 && o.foldAngleDegrees <= 180.0))
+        throw OptionError("unfold: fold angle must be in (90, 180] degrees, got " + std::to_string(o.foldAngleDegrees));
+    if (o.maxPasses < 0) throw OptionError("unfold: passes must be >= 0");
+    if (!(o.minAngleDegrees >= 0.0 && o.minAngleDegrees < 60.0))
+        throw OptionError("unfold: minimum angle must be in [0, 60) degrees, got " + std::to_string(o.minAngleDegrees));
+    if (!(o.footRadiusVoxels > 0.0))
+        throw OptionError("unfold: foot radius must be > 0 voxels, got " + std::to_string(o.footRadiusVoxels));
+    if (o.flipPasses < 0) throw OptionError("unfold: flip passes must be >= 0, got " + std::to_string(o.flipPasses));
+    if (!(o.flipMaxErrorVoxels > 0.0))
+        throw OptionError("unfold: flip error bound must be > 0 voxels, got " + std::to_string(o.flipMaxErrorVoxels));
 }
 
 } // namespace
@@ -148,13 +164,7 @@ size_t count_folded_edges(const Mesh& mesh, const Adjacency& adj, const std::vec
 UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& field, const UnfoldOptions& o,
                    const CoverageGuard* guard)
 {
-    if (!(o.foldAngleDegrees > 90.0 && o.foldAngleDegrees <= 180.0))
-        throw OptionError("unfold: fold angle must be in (90, 180] degrees, got " + std::to_string(o.foldAngleDegrees));
-    if (o.maxPasses < 0) throw OptionError("unfold: passes must be >= 0");
-    if (!(o.minAngleDegrees >= 0.0 && o.minAngleDegrees < 60.0))
-        throw OptionError("unfold: minimum angle must be in [0, 60) degrees, got " + std::to_string(o.minAngleDegrees));
-    if (!(o.footRadiusVoxels > 0.0))
-        throw OptionError("unfold: foot radius must be > 0 voxels, got " + std::to_string(o.footRadiusVoxels));
+    check_options(o);
     UnfoldStats st;
     const Adjacency adj = Adjacency::build(mesh);
     const double cosFold = std::cos(o.foldAngleDegrees * M_PI / 180.0);
@@ -226,6 +236,107 @@ UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& P, const LevelField& fie
         st.moves += moved;
         verts = fold_vertices(mesh, adj, P, cosFold, &st.foldedAfter);
         if (moved == 0) break;
+    }
+    return st;
+}
+
+namespace {
+
+/// Cosine of the angle between the normals of edge (u, v)'s two triangles in the editor; -1 when one is
+/// degenerate (the worst fold) or the edge is missing.
+double editor_edge_cos(const detail::MeshEditor& ed, int u, int v)
+{
+    int t0, t1;
+    if (!ed.edgeTriangles(u, v, t0, t1)) return -1.0;
+    const Vec3 n0 = ed.normal(t0), n1 = ed.normal(t1);
+    const double l = n0.length() * n1.length();
+    return l > 0.0 ? n0.dot(n1) / l : -1.0;
+}
+
+/// Folded edges (u < v) of the editor's mesh, ascending.
+std::vector<std::pair<int, int>> editor_folds(const detail::MeshEditor& ed, double cosFold)
+{
+    std::vector<std::pair<int, int>> out;
+    for (size_t t = 0; t < ed.tris.size(); ++t) {
+        if (!ed.triAlive[t]) continue;
+        const Tri& tri = ed.tris[t];
+        for (int k = 0; k < 3; ++k) {
+            const int u = tri[k], v = tri[(k + 1) % 3];
+            if (u < v && editor_edge_cos(ed, u, v) < cosFold) out.emplace_back(u, v);
+        }
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+} // namespace
+
+FoldFlipStats flip_folds(Mesh& mesh, const LevelField& field, const UnfoldOptions& o)
+{
+    check_options(o);
+    FoldFlipStats st;
+    const double cosFold = std::cos(o.foldAngleDegrees * M_PI / 180.0);
+    const double h = field.voxelSize;
+    const double minArea2 = std::pow(1e-6 * h * h, 2); // as unfold()
+    detail::MeshEditor ed(mesh);
+    const detail::IsoPuller puller(*field.phi);
+    std::vector<std::pair<int, int>> folds = editor_folds(ed, cosFold);
+    st.foldedBefore = st.foldedAfter = folds.size();
+    // The score of the five edges a flip of (a, b) changes, with the diagonal `x`-`y` ((a, b) or (c, d)).
+    auto score = [&](int x, int y, int a, int b, int c, int d) {
+        StarScore sc;
+        for (const auto& e : {std::make_pair(x, y), std::make_pair(a, c), std::make_pair(c, b),
+                              std::make_pair(b, d), std::make_pair(d, a)}) {
+            const double cs = editor_edge_cos(ed, e.first, e.second);
+            sc.folded += cs < cosFold;
+            sc.worst = std::min(sc.worst, cs);
+        }
+        return sc;
+    };
+    auto tri_min = [&](int t) {
+        const Tri& tri = ed.tris[t];
+        return detail::tri_min_angle(ed.points[tri[0]], ed.points[tri[1]], ed.points[tri[2]]);
+    };
+    for (int pass = 0; pass < o.flipPasses && !folds.empty(); ++pass) {
+        ++st.passes;
+        size_t flipped = 0;
+        for (const auto& [a, b] : folds) {
+            int t0, t1;
+            if (!ed.edgeTriangles(a, b, t0, t1) || editor_edge_cos(ed, a, b) >= cosFold) continue; // gone or opened
+            if (ed.valence(a) < 5 || ed.valence(b) < 5) continue;
+            const int c = ed.opposite(t0, a, b), d = ed.opposite(t1, a, b);
+            const StarScore old = score(a, b, a, b, c, d);
+            const double oldMin = std::min(tri_min(t0), tri_min(t1));
+            ed.begin();
+            if (!ed.flip(a, b)) {
+                ed.rollback();
+                continue;
+            }
+            // flip() rewrites t0 and t1 in place: (a, d, c) and (d, b, c)
+            bool ok = score(c, d, a, b, c, d).better_than(old);
+            for (int t : {t0, t1}) {
+                if (!ok) break;
+                const Tri& tri = ed.tris[t];
+                const Vec3 &p = ed.points[tri[0]], &q = ed.points[tri[1]], &r = ed.points[tri[2]];
+                ok = ed.normal(t).lengthSqr() > minArea2 && tri_min(t) >= std::min(oldMin, o.minAngleDegrees) &&
+                     detail::triangle_faces_out(puller, p, q, r) &&
+                     detail::triangle_near_surface(puller, p, q, r, o.flipMaxErrorVoxels * h);
+            }
+            if (ok) {
+                ed.commit();
+                ++flipped;
+            } else {
+                ed.rollback();
+            }
+        }
+        st.flips += flipped;
+        folds = editor_folds(ed, cosFold);
+        st.foldedAfter = folds.size();
+        if (flipped == 0) break;
+    }
+    if (st.flips > 0) {
+        Mesh out = ed.toMesh();
+        mesh.triangles = std::move(out.triangles);
     }
     return st;
 }

@@ -10,7 +10,8 @@
 /// all vertices are on S^0 and the projection and relaxation (whose normals are the mesh's own, wrong in a
 /// pleat) do not undo it.
 ///
-/// The repair moves vertices only (the semi-regular connectivity is kept): every vertex of a folded edge's
+/// The repair moves vertices only (the semi-regular connectivity is kept; flip_folds() below changes the
+/// connectivity, for meshes that are their own base): every vertex of a folded edge's
 /// two triangles is tried at the centroid of its one-ring (the uniform Laplacian, which opens a pleat), at
 /// four points on the way to it, where it is, at the midpoint of each spoke and at the centroid of each star
 /// triangle, each walked onto S^0 (LevelField::Sampler::surfaceFoot, within footRadiusVoxels), and the best
@@ -44,6 +45,12 @@ struct UnfoldOptions
     /// a move may not take its star's smallest angle below the smaller of this and what it was, degrees,
     /// [0, 60) (no slivers: validate() calls a near-zero-area triangle degenerate)
     double minAngleDegrees = 2.0;
+    /// passes of edge flips over the folds the vertex moves leave, >= 0 (0 = off); flip_folds(), used by
+    /// the fit on an unrefined single-level mesh only (a flip would break the subdivision connectivity)
+    int flipPasses = 4;
+    /// a flip may not put a face sample of its two new triangles farther than this from S^0 (first order,
+    /// voxels of level 0), > 0
+    double flipMaxErrorVoxels = 0.5;
 };
 
 struct UnfoldStats
@@ -61,6 +68,27 @@ struct UnfoldStats
 /// brain the repair moves ~2000 stars; unguarded they bridged narrow gaps the relaxation was kept from).
 UnfoldStats unfold(const Mesh& mesh, std::vector<Vec3>& points, const LevelField& field,
                    const UnfoldOptions& options = {}, const CoverageGuard* guard = nullptr);
+
+struct FoldFlipStats
+{
+    size_t foldedBefore = 0; ///< folded edges (UnfoldOptions::foldAngleDegrees) before the flips
+    size_t foldedAfter = 0;  ///< ... after them
+    size_t flips = 0;        ///< edges flipped
+    int passes = 0;          ///< passes done
+};
+
+/// Flip the folded edges that vertex moves did not open (unfold() keeps connectivity; measured on the
+/// scans' single-level outputs: 1-11 folded edges left after it, where no candidate position on S^0
+/// lowered its star's folds). The edge (a, b) of triangles (a, b, c) and
+/// (b, a, d) becomes (c, d) when that lowers the folded edges among the five it changes (the edge and the
+/// quad's four sides; then the worst angle), no new triangle is degenerate, a sliver (minAngleDegrees),
+/// turned against grad phi or farther than flipMaxErrorVoxels from S^0, and a and b keep valence >= 4.
+/// No coverage guard (CoverageGuard): on the MRI brain it refused the one flip its output needed, whose
+/// two-sided error stayed 0.9998 voxels; the caller measures the output. Changes mesh.triangles only
+/// (vertex indices and positions are kept); a pass goes over the folded edges in ascending order, serially:
+/// deterministic. Precondition: closed manifold oriented mesh (kept). Throws OptionError on bad options.
+/// Cost O(triangles x valence) per pass to find the folds, plus O(folds) edits.
+FoldFlipStats flip_folds(Mesh& mesh, const LevelField& field, const UnfoldOptions& options = {});
 
 /// Triangles (positions `points`) whose normal points against grad phi of `field` at their centroid:
 /// turned over with respect to the surface (a pleat of the mesh lying on S^l). Callers of undo_flips()
