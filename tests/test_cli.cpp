@@ -42,7 +42,7 @@ TEST_CASE("CLI: --help, --version, usage errors exit 2", "[cli]")
     CHECK(r.out.find("vdb_isofit ") == 0);
     for (const char* bad : {"", "--bogus x.vdb", "x.vdb --levels 2.5", "x.vdb --levels", "x.vdb --iso abc",
                             "x.vdb --epsilon 0.1 --epsilon-voxels 0.2", "x.vdb -o out.stl", "x.vdb --threads 0",
-                            "a.vdb b.vdb", "x.vdb --alpha -1"}) {
+                            "a.vdb b.vdb", "x.vdb --alpha -1", "x.vdb --anisotropy cubic", "x.vdb --path fast"}) {
         CAPTURE(bad);
         r = run_cli(bad);
         CHECK(r.status == 2);

@@ -201,6 +201,37 @@ TEST_CASE("end to end: anisotropic voxels, fitted in index space, land on the in
     }
 }
 
+TEST_CASE("end to end: voxels stretched 3:1 are resampled, so the triangles are well shaped in world units",
+          "[end_to_end]")
+{
+    // CT-like slices three times their pixel size. Fitted on the input's samples in index space the mesh's
+    // triangles are well shaped there and stretched 3:1 in world units (measured: 9.0% under 30 degrees);
+    // Anisotropy::Auto resamples to cubic voxels first (volume.h).
+    const TestShape shape = standard_shape(ShapeKind::Torus, 40);  // 40 world units: 80 x 80 x 27 voxels
+    auto xf = openvdb::math::Transform::createLinearTransform(1.0);
+    xf->preScale(openvdb::Vec3d(0.5, 0.5, 1.5));
+    const auto grid = make_fog_grid(shape, xf);
+    const Volume vol = make_volume(grid, VolumeOptions{"", 500.0});
+    REQUIRE(vol.resampled);
+    VolumeOptions index{"", 500.0};
+    index.anisotropy = Anisotropy::IndexSpace;
+    const Volume kept = make_volume(grid, index);
+    const FitResult r = extract(vol, ExtractOptions{}), k = extract(kept, ExtractOptions{});
+    const MeshStats a = mesh_stats(r.mesh), b = mesh_stats(k.mesh);
+    INFO("under 30 degrees in world units: resampled " << 100.0 * a.shareMinAngleBelow30 << "%, index space "
+                                                      << 100.0 * b.shareMinAngleBelow30 << "%");
+    CHECK(b.shareMinAngleBelow30 > 0.02); // the case is real
+    CHECK(a.shareMinAngleBelow30 < 0.005);
+    CHECK(a.minAngleMeanDegrees > 50.0);
+    CHECK(validate(r.mesh).ok());
+    const MeshTopology topo = mesh_topology(r.mesh);
+    CHECK(topo.components == shape.components);
+    CHECK(topo.euler == shape.eulerCharacteristic);
+    double worst = 0.0;
+    for (const Vec3& p : r.mesh.points) worst = std::max(worst, std::abs(shape.sdf(p)));
+    CHECK(worst < 0.1 * 1.5);
+}
+
 TEST_CASE("end to end: bad options give clear errors", "[end_to_end]")
 {
     const TestShape shape = standard_shape(ShapeKind::Sphere, 32);

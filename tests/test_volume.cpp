@@ -161,7 +161,7 @@ TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled 
     }
 }
 
-TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index space, mapped back exactly",
+TEST_CASE("anisotropic voxels in index space: the input's samples in a cubic index space, mapped back exactly",
           "[volume]")
 {
     auto xf = openvdb::math::Transform::createLinearTransform(1.0);
@@ -174,6 +174,7 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
         auto g = ls ? make_level_set_grid(s2, xf, 4.0) : make_fog_grid(s2, xf);
         VolumeOptions vo;
         vo.iso = ls ? 0.0 : 500.0;
+        vo.anisotropy = Anisotropy::IndexSpace; // (the default, Auto, resamples a stretch of 2.5)
         const Volume a = make_volume(g, vo);
         CHECK_FALSE(a.resampled);
         REQUIRE(a.inputTransform);
@@ -202,7 +203,10 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
     // a mirroring transform is reported, so callers can keep meshes wound outward
     auto mx = openvdb::math::Transform::createLinearTransform(1.0);
     mx->preScale(openvdb::Vec3d(-0.5, 0.5, 1.25));
-    const Volume m = make_volume(make_fog_grid(sphere_shape(9.0), mx), VolumeOptions{"", 500.0});
+    VolumeOptions index;
+    index.iso = 500.0;
+    index.anisotropy = Anisotropy::IndexSpace;
+    const Volume m = make_volume(make_fog_grid(sphere_shape(9.0), mx), index);
     REQUIRE(m.inputTransform);
     CHECK(m.input_world_mirrors());
     // refusing is still possible
@@ -229,6 +233,59 @@ TEST_CASE("anisotropic voxels (default): the input's samples in a cubic index sp
                        Catch::Contains("OpenVDB cannot build a transform with voxels below"));
         }
     }
+}
+
+TEST_CASE("anisotropic voxels (default, Auto): index space up to a stretch of 2, resampled beyond", "[volume]")
+{
+    auto with = [](openvdb::math::Mat4d m) {
+        return openvdb::math::Transform::createLinearTransform(m);
+    };
+    auto scale = [&](double x, double y, double z) {
+        openvdb::math::Mat4d m = openvdb::math::Mat4d::identity();
+        m.preScale(openvdb::Vec3d(x, y, z));
+        return with(m);
+    };
+    auto has = [](const Volume& v, const std::string& what) {
+        for (const std::string& w : v.warnings)
+            if (w.find(what) != std::string::npos) return true;
+        return false;
+    };
+    const TestShape s = sphere_shape(9.0);
+    for (bool ls : {true, false}) {
+        CAPTURE(ls);
+        auto grid = [&](openvdb::math::Transform::Ptr xf) { return ls ? make_level_set_grid(s, xf, 4.0) : make_fog_grid(s, xf); };
+        VolumeOptions vo;
+        vo.iso = ls ? 0.0 : 500.0;
+        // 0.5 x 0.5 x 0.8: a stretch of 1.6, kept in index space
+        const Volume mild = make_volume(grid(scale(0.5, 0.5, 0.8)), vo);
+        CHECK_FALSE(mild.resampled);
+        CHECK(mild.inputTransform);
+        // 0.5 x 0.5 x 1.25 (CT slices 2.5x their pixels): resampled to cubic voxels of 0.5
+        const Volume ct = make_volume(grid(scale(0.5, 0.5, 1.25)), vo);
+        CHECK(ct.resampled);
+        CHECK_FALSE(ct.inputTransform);
+        CHECK(ct.voxelSize == Approx(0.5));
+        CHECK(has(ct, "stretches 2.5:1"));
+        // a shear with equal voxel edges along x and z but a stretch of 4 (singular values 2 and 0.5)
+        openvdb::math::Mat4d sh = openvdb::math::Mat4d::identity();
+        sh(1, 0) = 1.5; // row-vector convention: index y adds 1.5 along world x
+        const Volume sheared = make_volume(grid(with(sh)), vo);
+        CHECK(sheared.resampled);
+        CHECK(has(sheared, "stretches 4:1"));
+        // the threshold is an option
+        VolumeOptions loose = vo;
+        loose.resampleAboveStretch = 3.0;
+        CHECK_FALSE(make_volume(grid(scale(0.5, 0.5, 1.25)), loose).resampled);
+        // a stretch so large that resampling would multiply the voxels by more than 16 stays in index
+        // space, with a warning (memory stays bounded by what the file holds)
+        const Volume thin = make_volume(grid(scale(0.5, 0.5, 9.0)), vo);
+        CHECK_FALSE(thin.resampled);
+        CHECK(has(thin, "would multiply the voxels by 18"));
+    }
+    VolumeOptions bad;
+    bad.iso = 500.0;
+    bad.resampleAboveStretch = 0.5;
+    CHECK_THROWS_AS(make_volume(make_fog_grid(s, scale(0.5, 0.5, 1.25)), bad), OptionError);
 }
 
 TEST_CASE("read_volume: a file cut anywhere in its voxel data is an InputError, a whole one reads exactly",

@@ -67,8 +67,12 @@ const char* kUsage =
     "  --coarsen-base           (with --path paper) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
     "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
     "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
-    "  --resample-anisotropic   resample non-cubic voxels to cubic (default: fit on the input's own\n"
-    "                           samples in index space and map the mesh through the grid's transform)\n"
+    "  --anisotropy auto|index|resample  non-cubic voxels: index fits on the input's own samples in\n"
+    "                           index space and maps the mesh through the grid's transform; resample\n"
+    "                           resamples them to cubic voxels of the smallest spacing (trilinear); auto\n"
+    "                           (default) resamples where the transform stretches more than 2:1 (CT slices\n"
+    "                           3x their pixel size), whose triangles index space would stretch as much\n"
+    "  --resample-anisotropic   the same as --anisotropy resample\n"
     "  --quiet                  no progress on stderr\n"
     "  --help                   this text\n"
     "  --version                print the version\n"
@@ -100,7 +104,7 @@ struct CliOptions
     std::string stats;                  ///< --stats FILE.json
     std::string writePyramid;           ///< --write-pyramid FILE.vdb
     std::string baseMesh;               ///< --base-mesh FILE
-    bool resampleAnisotropic = false;   ///< --resample-anisotropic
+    std::string anisotropy = "auto";    ///< --anisotropy (--resample-anisotropic: "resample")
     bool coarsenBase = false;           ///< --coarsen-base
     std::string path;                   ///< --path, empty = auto
     bool quiet = false;
@@ -140,7 +144,12 @@ CliOptions parse_args(int argc, char* argv[])
         else if (a.is("--stats")) o.stats = a.value();
         else if (a.is("--write-pyramid")) o.writePyramid = a.value();
         else if (a.is("--base-mesh")) o.baseMesh = a.value();
-        else if (a.is("--resample-anisotropic")) o.resampleAnisotropic = true;
+        else if (a.is("--resample-anisotropic")) o.anisotropy = "resample";
+        else if (a.is("--anisotropy")) {
+            o.anisotropy = a.value();
+            if (o.anisotropy != "auto" && o.anisotropy != "index" && o.anisotropy != "resample")
+                throw UsageError("--anisotropy must be auto, index or resample, got '" + o.anisotropy + "'");
+        }
         else if (a.is("--coarsen-base")) o.coarsenBase = true;
         else if (a.is("--path")) {
             o.path = a.value();
@@ -221,7 +230,9 @@ int run(const CliOptions& o)
     vo.iso = o.iso;
     vo.isoAuto = o.isoAuto;
     vo.series = o.series;
-    if (o.resampleAnisotropic) vo.anisotropy = Anisotropy::Resample;
+    vo.anisotropy = o.anisotropy == "resample" ? Anisotropy::Resample
+                    : o.anisotropy == "index"  ? Anisotropy::IndexSpace
+                                               : Anisotropy::Auto;
     const Volume vol = read_volume(o.input, vo);
     for (const auto& w : vol.warnings) progress("warning: " + w);
     const openvdb::CoordBBox bb = vol.phi->evalActiveVoxelBoundingBox();

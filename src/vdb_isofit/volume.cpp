@@ -358,6 +358,9 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     if (!input) throw InputError("no grid given (null pointer)");
     if (!(options.anisotropyTolerance >= 0.0))
         throw OptionError("anisotropy tolerance must be >= 0");
+    if (!(options.resampleAboveStretch >= 1.0))
+        throw OptionError("the stretch above which anisotropic voxels are resampled must be >= 1, got " +
+                          fmt(options.resampleAboveStretch));
     if (options.iso && !std::isfinite(*options.iso))
         throw OptionError("the iso-value must be a finite number; pass e.g. --iso 500");
 
@@ -500,10 +503,39 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         for (int c = 0; c < 3; ++c)
             if (r != c && std::abs(lin(r, c)) > 1e-9 * hmax) axisAligned = false;
     const bool cubic = (hmax - hmin) <= options.anisotropyTolerance * hmax && xform.hasUniformScale() && axisAligned;
-    if (!cubic && options.anisotropy == Anisotropy::Refuse)
+    // The stretch: largest over smallest singular value of the linear part (the square roots of the
+    // eigenvalues of L^T L), the most a direction is lengthened against another by the map to world.
+    double stretch = 1.0;
+    {
+        const openvdb::Mat3d ltl = lin.transpose() * lin;
+        openvdb::Mat3d q;
+        openvdb::Vec3d d;
+        if (openvdb::math::diagonalizeSymmetricMatrix(ltl, q, d)) {
+            const double lo = std::min({d[0], d[1], d[2]}), hi = std::max({d[0], d[1], d[2]});
+            stretch = lo > 0.0 ? std::sqrt(hi / lo) : HUGE_VAL;
+        } else {
+            stretch = hmax / hmin;
+        }
+    }
+    // Resampling to cubic voxels of the smallest spacing multiplies the voxels by det / hmin^3; Auto does
+    // not where that exceeds kMaxAutoResampleFactor (a file whose spacings differ a thousandfold would
+    // otherwise cost a thousand times its memory: the bound stays what the file can hold).
+    constexpr double kMaxAutoResampleFactor = 16.0;
+    const double factor = std::abs(lin.det()) / (hmin * hmin * hmin);
+    Anisotropy mode = options.anisotropy;
+    if (mode == Anisotropy::Auto) {
+        mode = stretch > options.resampleAboveStretch && factor <= kMaxAutoResampleFactor ? Anisotropy::Resample
+                                                                                          : Anisotropy::IndexSpace;
+        if (!cubic && stretch > options.resampleAboveStretch && mode == Anisotropy::IndexSpace)
+            v.warnings.push_back("the transform stretches " + fmt(stretch) + ":1, but resampling to cubic voxels "
+                                 "would multiply the voxels by " + fmt(factor) + " (more than " +
+                                 fmt(kMaxAutoResampleFactor) + "): fitted in index space, whose triangles are as "
+                                 "stretched in world units (--anisotropy resample forces it)");
+    }
+    if (!cubic && mode == Anisotropy::Refuse)
         throw InputError("grid " + name + " has non-cubic voxels (" + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " +
                          fmt(vs[2]) + "); allow them (index space or resampling) or resample the grid to cubic voxels");
-    if (!cubic && options.anisotropy == Anisotropy::IndexSpace) {
+    if (!cubic && mode == Anisotropy::IndexSpace) {
         // Same samples, cubic working transform: the stages see cubic voxels; results are mapped back.
         auto work = openvdb::math::Transform::createLinearTransform(hmin);
         work->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
@@ -531,8 +563,14 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
         }
         phi = out;
         v.resampled = true;
-        v.warnings.push_back("anisotropic voxels " + fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
-                             " resampled (trilinear) to cubic voxels of " + fmt(hmin));
+        std::string why;
+        if (options.anisotropy == Anisotropy::Auto)
+            why = " (the transform stretches " + fmt(stretch) + ":1, above " + fmt(options.resampleAboveStretch) +
+                  ":1, where triangles fitted on the input's samples would be as stretched in world units; "
+                  "--anisotropy index keeps the samples)";
+        v.warnings.push_back(std::string(axisAligned ? "anisotropic" : "oblique (rotated or sheared)") + " voxels " +
+                             fmt(vs[0]) + " x " + fmt(vs[1]) + " x " + fmt(vs[2]) +
+                             " resampled (trilinear) to cubic voxels of " + fmt(hmin) + why);
         if (phi->activeVoxelCount() == 0)
             throw InputError("grid " + name + " became empty when resampled to cubic voxels; "
                              "it is thinner than one voxel of " + fmt(hmin));

@@ -18,7 +18,9 @@
 /// - Level sets (GRID_LEVEL_SET): inside is BELOW the iso-value; default iso 0 (or the "iso_value" metadata).
 /// - DoubleGrid input is converted to float (phi is a FloatGrid).
 /// - Anisotropic voxels (e.g. CT 0.5 x 0.5 x 1.25 mm), and any other linear transform that is not an
-///   axis-aligned uniform scale (an oblique scan's rotation, a gantry tilt's shear): by default (Anisotropy::IndexSpace) phi keeps the input's own samples and gets a
+///   axis-aligned uniform scale (an oblique scan's rotation, a gantry tilt's shear): by default
+///   (Anisotropy::Auto) as Anisotropy::IndexSpace up to a stretch of 2 (spacing ratio 1 : 2), resampled
+///   beyond it. With Anisotropy::IndexSpace phi keeps the input's own samples and gets a
 ///   cubic working transform, voxel h = the smallest spacing, axis-aligned, index (0,0,0) at the input's
 ///   world position of index (0,0,0). Every stage works there, where voxels are cubic (the pyramid's
 ///   2x2x2 blocks, FastSweeping and the fit assume it), and Volume::to_input_world() maps results back
@@ -60,7 +62,14 @@ enum class VolumeKind
 /// What read_volume() does with voxels that are not cubic.
 enum class Anisotropy
 {
-    IndexSpace,  ///< keep the samples, work in a cubic index space, map results to the input's world (default)
+    /// IndexSpace while the transform stretches some direction at most VolumeOptions::resampleAboveStretch
+    /// times more than another, else Resample unless that multiplies the voxels by more than 16 (then
+    /// IndexSpace, with a warning: memory stays bounded by the file) (default). Why: the index-space fit's triangles are
+    /// well-shaped in index space and stretched by the transform in world units; measured on a CT-like torus
+    /// with spacing 1 x 1 x r: under 30 degrees in world units 0.00% (r <= 1.75), 0.06% (2), 2.9% (2.5),
+    /// 7.6% (3); resampled, 0.00-0.02% at every r, for about twice the time.
+    Auto,
+    IndexSpace,  ///< keep the samples, work in a cubic index space, map results to the input's world
     Resample,    ///< resample trilinearly to cubic voxels of the smallest spacing
     Refuse       ///< InputError
 };
@@ -72,8 +81,11 @@ struct VolumeOptions
     bool isoAuto = false;             ///< true (and no iso): the Otsu threshold of the histogram (fog; level sets: 0)
     std::string series;               ///< DICOM folder input with several series: the series UID to read
     VolumeKind kind = VolumeKind::Auto; ///< override the convention the grid class implies
-    Anisotropy anisotropy = Anisotropy::IndexSpace; ///< what to do with non-cubic voxels (see above)
+    Anisotropy anisotropy = Anisotropy::Auto; ///< what to do with non-cubic voxels (see above)
     double anisotropyTolerance = 1e-6; ///< relative spread of the voxel spacings still taken as cubic (>= 0)
+    /// Anisotropy::Auto resamples when the largest singular value of the transform's linear part exceeds
+    /// the smallest by more than this factor (the spacing ratio for axis-aligned voxels; >= 1)
+    double resampleAboveStretch = 2.0;
 };
 
 /// The input, normalized.
