@@ -31,6 +31,14 @@ Vec3 face_normal(const Mesh& mesh, const std::vector<Vec3>& P, int t)
     return (P[tri[1]] - P[tri[0]]).cross(P[tri[2]] - P[tri[0]]);
 }
 
+/// Cosine of the angle between two (unnormalized) triangle normals; -1 when one is degenerate (the worst
+/// fold).
+double normals_cos(const Vec3& n0, const Vec3& n1)
+{
+    const double l = n0.length() * n1.length();
+    return l > 0.0 ? n0.dot(n1) / l : -1.0;
+}
+
 /// Cosine of the angle between the normals of the two triangles of edge (a, b); -1 when one is degenerate
 /// (treated as the worst fold) or the edge is not in a's ring (a bug; also -1).
 double edge_cos(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>& P, int a, int b)
@@ -38,10 +46,8 @@ double edge_cos(const Mesh& mesh, const Adjacency& adj, const std::vector<Vec3>&
     const int s = adj.offset[a], e = adj.offset[a + 1], k = e - s;
     for (int i = 0; i < k; ++i) {
         if (adj.ring[s + i] != b) continue;
-        const Vec3 n0 = face_normal(mesh, P, adj.ringFaces[s + i]);
-        const Vec3 n1 = face_normal(mesh, P, adj.ringFaces[s + (i + k - 1) % k]);
-        const double l = n0.length() * n1.length();
-        return l > 0.0 ? n0.dot(n1) / l : -1.0;
+        return normals_cos(face_normal(mesh, P, adj.ringFaces[s + i]),
+                           face_normal(mesh, P, adj.ringFaces[s + (i + k - 1) % k]));
     }
     return -1.0;
 }
@@ -247,10 +253,7 @@ namespace {
 double editor_edge_cos(const detail::MeshEditor& ed, int u, int v)
 {
     int t0, t1;
-    if (!ed.edgeTriangles(u, v, t0, t1)) return -1.0;
-    const Vec3 n0 = ed.normal(t0), n1 = ed.normal(t1);
-    const double l = n0.length() * n1.length();
-    return l > 0.0 ? n0.dot(n1) / l : -1.0;
+    return ed.edgeTriangles(u, v, t0, t1) ? normals_cos(ed.normal(t0), ed.normal(t1)) : -1.0;
 }
 
 /// Folded edges (u < v) of the editor's mesh, ascending.
@@ -334,10 +337,8 @@ FoldFlipStats flip_folds(Mesh& mesh, const LevelField& field, const UnfoldOption
         st.foldedAfter = folds.size();
         if (flipped == 0) break;
     }
-    if (st.flips > 0) {
-        Mesh out = ed.toMesh();
-        mesh.triangles = std::move(out.triangles);
-    }
+    // flips kill no triangle and no vertex: the editor's arrays are the mesh's, index for index
+    if (st.flips > 0) mesh.triangles = std::move(ed.tris);
     return st;
 }
 

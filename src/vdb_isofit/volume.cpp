@@ -522,11 +522,11 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     // otherwise cost a thousand times its memory: the bound stays what the file can hold).
     constexpr double kMaxAutoResampleFactor = 16.0;
     const double factor = std::abs(lin.det()) / (hmin * hmin * hmin);
+    const bool stretched = stretch > options.resampleAboveStretch;
     Anisotropy mode = options.anisotropy;
     if (mode == Anisotropy::Auto) {
-        mode = stretch > options.resampleAboveStretch && factor <= kMaxAutoResampleFactor ? Anisotropy::Resample
-                                                                                          : Anisotropy::IndexSpace;
-        if (!cubic && stretch > options.resampleAboveStretch && mode == Anisotropy::IndexSpace)
+        mode = stretched && factor <= kMaxAutoResampleFactor ? Anisotropy::Resample : Anisotropy::IndexSpace;
+        if (stretched && mode == Anisotropy::IndexSpace)
             v.warnings.push_back("the transform stretches " + fmt(stretch) + ":1, but resampling to cubic voxels "
                                  "would multiply the voxels by " + fmt(factor) + " (more than " +
                                  fmt(kMaxAutoResampleFactor) + "): fitted in index space, whose triangles are as "
