@@ -15,8 +15,9 @@
 #                                  4 x 4 x 5 mm voxels)
 #   liver.inr.gz                   libcgal-demo: data.tar.gz -> data/images/liver.inr.gz (CT label map,
 #                                  0.62 x 0.62 x 1.33 mm)
-#   bunny00.off armadillo.off hand.off femur.off  libcgal-demo: data.tar.gz -> data/meshes/ (closed meshes that
-#                                  run_bench.py turns into level sets and CT-like fog volumes)
+#   bunny00.off armadillo.off hand.off femur.off camel.off knot2.off  libcgal-demo: data.tar.gz ->
+#                                  data/meshes/ (closed meshes that run_bench.py turns into level sets and
+#                                  CT-like fog volumes)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 DATA="${BENCH_DATA_DIR:-$HERE/data}"
@@ -67,7 +68,7 @@ if ! have aniso_vox.nii.gz; then
 fi
 
 CGAL_IMAGES=(skull_2.9.inr liver.inr.gz)
-CGAL_MESHES=(bunny00.off armadillo.off hand.off femur.off)
+CGAL_MESHES=(bunny00.off armadillo.off hand.off femur.off camel.off knot2.off)
 if ! have "${CGAL_IMAGES[@]}" "${CGAL_MESHES[@]}"; then
   download libcgal-demo
   rm -rf "$WORK/cgal" && mkdir -p "$WORK/cgal"

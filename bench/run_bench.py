@@ -100,6 +100,13 @@ CASES = [
      "source": "level set of CGAL's hand.off, voxel 0.005: fingers with narrow gaps"},
     {"name": "femur_fog", "mesh": ("femur.off", 1.0, 0.004, False), "volume": "111x97x261", "scaling": False,
      "source": "CT-like fog of CGAL's femur.off, voxel 0.004: a long thin shaft"},
+    # Session 17: shapes the cases above lack (found on volumes made for a check, not tuned to).
+    {"name": "camel_fog", "mesh": ("camel.off", 1.0, 0.004, False), "volume": "89x257x261", "scaling": False,
+     "source": "CT-like fog of CGAL's camel.off, voxel 0.004: legs and tail 1-3 voxels apart, which max "
+               "dilation joins (the guard keeps level 0 alone)"},
+    {"name": "knot_ls", "mesh": ("knot2.off", 1.0, 0.004, True), "volume": "193x255x121 (band)", "scaling": False,
+     "source": "level set of CGAL's knot2.off, voxel 0.004: two linked knotted tubes (genus 1 each), thin "
+               "in a wide box"},
 ]
 SMOKE_CASE = "torus"
 

@@ -70,6 +70,15 @@ TEST_CASE("CLI: runs input, pyramid and distance fields and writes --write-pyram
     r = run_cli(q(in) + " --iso 500 --quiet --threads 1");
     CHECK(r.status == 0);
     CHECK(r.err.empty());
+    // --no-budget (Auto's triangle budget off; fit.h, autoTriangleBudget): this sphere's MC is below the
+    // budget's range, so the same mesh either way, and the stats say there was no budget
+    const std::string a = temp_path("cli_budget_a.ply"), b = temp_path("cli_budget_b.ply");
+    const std::string js = temp_path("cli_budget.json");
+    CHECK(run_cli(q(in) + " -o " + q(a) + " --iso 500 --quiet").status == 0);
+    CHECK(run_cli(q(in) + " -o " + q(b) + " --iso 500 --quiet --no-budget --stats " + q(js)).status == 0);
+    CHECK(slurp(a) == slurp(b));
+    CHECK(slurp(js).find("\"triangle_budget\": 0") != std::string::npos);
+    CHECK(run_cli("--help").out.find("--no-budget") != std::string::npos);
 }
 
 TEST_CASE("CLI: the same mesh bytes with and without huge pages for the heap, for 1 and 2 threads", "[cli][threads]")

@@ -448,3 +448,153 @@ TEST_CASE("Auto: the paper path on one level fewer reaching S^0 within budget en
     }
     CHECK(early >= 1);
 }
+
+namespace {
+
+/// Torus of major radius `major` voxels and minor 0.2 x major, its axis tilted 45 degrees about x: the
+/// bounding box is wide on every axis (the size rule gives several levels) around a thin tube.
+TestShape tilted_torus(double h, double major)
+{
+    const double R = major * h, r = 0.2 * major * h;
+    TestShape s;
+    s.name = "tilted torus";
+    s.sdf = [R, r](const Vec3& p) {
+        const double c = std::sqrt(0.5);
+        const Vec3 q(p[0], c * (p[1] + p[2]), c * (p[2] - p[1]));
+        return std::hypot(std::hypot(q[0], q[1]) - R, q[2]) - r;
+    };
+    s.bounds = openvdb::BBoxd(Vec3(-(R + r)), Vec3(R + r));
+    s.components = 1;
+    s.eulerCharacteristic = 0;
+    return s;
+}
+
+/// A quarter of OpenVDB's marching-cubes count: the budget where it is MC's share (fit.h, autoTriangleBudget).
+double quarter_of_mc(const Volume& vol)
+{
+    return 0.25 * double(surface_topology(*vol.phi->deepCopy(), 1.0).triangles);
+}
+
+void check_valid_as_mc(const FitResult& r, const Volume& vol)
+{
+    const ValidationReport rep = validate(r.mesh);
+    INFO(rep.message);
+    CHECK(rep.ok());
+    CHECK(enclosed_volume(r.mesh) > 0.0);
+    const MeshTopology mc = mc_topology(vol), topo = mesh_topology(r.mesh);
+    CHECK(topo.components == mc.components);
+    CHECK(topo.euler == mc.euler);
+}
+
+} // namespace
+
+TEST_CASE("topology path: on level 0 alone beyond the triangle budget Auto runs it first", "[topology_fit]")
+{
+    // Two spheres 2 voxels apart: the guard keeps level 0 alone (dilation merges them), where the paper path
+    // remeshes marching cubes (~85% of its triangles here). The budget is MC's quarter only from
+    // topologyMinTriangles / 0.25 MC triangles up (150k by default): lowered so that this small volume has one.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const Volume vol = make_volume(make_fog_grid(two_spheres(h, 2.0), h));
+        ExtractOptions eo;
+        eo.topologyMinTriangles = 500;
+        const FitResult r = extract(vol, eo);
+        INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
+        CHECK(r.stats.levels == 1);
+        CHECK(r.stats.path == "topology");
+        CHECK(r.stats.pathReason.find("on level 0 alone") != std::string::npos);
+        CHECK(r.stats.pathReason.find("the paper path not run") != std::string::npos);
+        CHECK(r.stats.paperMaxErrorVoxels < 0.0);
+        CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
+        // the topology path's budget counts its own marching-cubes mesh (after the manifold repair)
+        CHECK(double(r.stats.triangleBudget) == Approx(quarter_of_mc(vol)).epsilon(0.05));
+        CHECK(r.stats.triangles <= r.stats.triangleBudget);
+        CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= eo.autoMaxErrorVoxels);
+        CHECK(r.stats.foldedEdgesAfterRepair == 0);
+        check_valid_as_mc(r, vol);
+        // without the budget the paper path's one-level remesh is kept, three times the triangles
+        ExtractOptions nb = eo;
+        nb.autoTriangleBudget = false;
+        const FitResult p = extract(vol, nb);
+        CHECK(p.stats.path == "paper");
+        CHECK(p.stats.triangleBudget == 0);
+        CHECK(p.stats.triangles > 2 * r.stats.triangles);
+        // by default this volume (MC ~4.7k triangles) is below the budget's range: the paper path as before
+        const FitResult d = extract(vol, ExtractOptions{});
+        CHECK(d.stats.path == "paper");
+        CHECK(d.stats.triangleBudget == 0);
+        CHECK(d.mesh.triangles == p.mesh.triangles);
+    }
+}
+
+TEST_CASE("topology path: a paper output beyond the triangle budget gives way to one within it", "[topology_fit]")
+{
+    // A thin tube in a wide box: the paper path reaches S^0 on three levels with ~MC's count (its coarse
+    // base holds the tube with few triangles, and refinement adds them back); the topology path's map of the
+    // same surface reaches S^0 within a quarter of it.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const Volume vol = make_volume(make_fog_grid(tilted_torus(h, 30.0), h));
+        ExtractOptions eo;
+        eo.topologyMinTriangles = 1000;
+        const FitResult r = extract(vol, eo);
+        INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
+        CHECK(r.stats.levels >= 2);
+        CHECK(r.stats.path == "topology");
+        CHECK(r.stats.pathReason.find("the paper path reaches S^0") != std::string::npos);
+        CHECK(r.stats.pathReason.find("within the budget: taken") != std::string::npos);
+        CHECK(r.stats.paperMaxErrorVoxels >= 0.0); // both ran
+        // the topology path's budget counts its own marching-cubes mesh (after the manifold repair)
+        CHECK(double(r.stats.triangleBudget) == Approx(quarter_of_mc(vol)).epsilon(0.05));
+        CHECK(r.stats.triangles <= r.stats.triangleBudget);
+        CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= eo.autoMaxErrorVoxels);
+        check_valid_as_mc(r, vol);
+        ExtractOptions nb = eo;
+        nb.autoTriangleBudget = false;
+        const FitResult p = extract(vol, nb);
+        CHECK(p.stats.path == "paper");
+        CHECK(p.stats.triangles > r.stats.triangleBudget);
+    }
+}
+
+TEST_CASE("topology path: Auto gives it up where its base map stalls", "[topology_fit]")
+{
+    // A sphere with voxel noise (+-200 on a 1000 step, iso 500): its marching-cubes surface does not coarsen
+    // under the base map's bounds (the MRI scans' case), so the map ends far above its target; the paper
+    // path reaches S^0 there, beyond the budget, and is kept without the topology fit.
+    for (double h : {0.005, 1.0, 3.7}) {
+        auto grid = make_fog_grid(sphere_shape(16.0 * h), h);
+        std::mt19937 rng(7);
+        std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+        for (auto it = grid->beginValueOn(); it; ++it) it.setValue(it.getValue() + 200.0f * u(rng));
+        const Volume vol = make_volume(grid);
+        ExtractOptions eo;
+        eo.topologyMinTriangles = 500;
+        const FitResult r = extract(vol, eo);
+        INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
+        CHECK(r.stats.path == "paper");
+        CHECK(r.stats.topologyStalled);
+        CHECK(r.stats.pathReason.find("the topology path given up (its base map stalled") != std::string::npos);
+        CHECK(r.stats.topologyMaxErrorVoxels < 0.0);
+        ExtractOptions paperOnly = eo;
+        paperOnly.path = FitPath::Paper;
+        const FitResult p = extract(vol, paperOnly);
+        CHECK(r.mesh.points == p.mesh.points);
+        CHECK(r.mesh.triangles == p.mesh.triangles);
+        // never given up: the topology fit runs on the stalled map
+        ExtractOptions never = eo;
+        never.topologyStallFactor = 1e9;
+        const FitResult n = extract(vol, never);
+        CHECK_FALSE(n.stats.topologyStalled);
+        CHECK(n.stats.topologyMaxErrorVoxels >= 0.0);
+        // the topology path asked for is never given up
+        ExtractOptions topo = eo;
+        topo.path = FitPath::Topology;
+        const FitResult t = extract(vol, topo);
+        CHECK(t.stats.path == "topology");
+        CHECK_FALSE(t.stats.topologyStalled);
+        CHECK(t.mesh.triangleCount() > 0);
+    }
+    ExtractOptions bad;
+    bad.topologyStallFactor = 1.0;
+    const Volume vol = make_volume(make_fog_grid(sphere_shape(8.0), 1.0));
+    CHECK_THROWS_AS(extract(vol, bad), OptionError);
+}

@@ -61,9 +61,12 @@ const char* kUsage =
     "                           surface, as Blender and Houdini expect; then density_l<l>, distance_l<l>)\n"
     "  --base-mesh FILE         write the decimated base mesh (.ply, .obj or .off)\n"
     "  --path paper|auto|topology  coarse-to-fine route (default auto: the paper's pyramid, kept when its\n"
-    "                           max error is <= 1 voxel and every vertex projected, else also a base map of\n"
-    "                           the full-resolution surface, which keeps its topology, and the output closer\n"
-    "                           to S^0; paper: always the pyramid; topology: always the base map)\n"
+    "                           max error is <= 1 voxel, every vertex projected and (from 150k MC triangles\n"
+    "                           up) at most a quarter of MC's triangles, else also a base map of the\n"
+    "                           full-resolution surface, which keeps its topology, and the output closer to\n"
+    "                           S^0 or, both within 1 voxel, within that budget; on level 0 alone the base\n"
+    "                           map first; paper: always the pyramid; topology: always the base map)\n"
+    "  --no-budget              (auto) choose by closeness to S^0 alone, whatever the triangle count\n"
     "  --coarsen-base           (with --path paper) when the topology guard keeps level 0 alone (scans whose handles dilation\n"
     "                           closes), coarsen its full-resolution base mesh (topology-preserving,\n"
     "                           error-bounded collapses): ~1/3 of the triangles, lower error, worse shape\n"
@@ -107,6 +110,7 @@ struct CliOptions
     std::string anisotropy = "auto";    ///< --anisotropy (--resample-anisotropic: "resample")
     bool coarsenBase = false;           ///< --coarsen-base
     std::string path;                   ///< --path, empty = auto
+    bool noBudget = false;              ///< --no-budget
     bool quiet = false;
     bool help = false;
     bool version = false;
@@ -151,6 +155,7 @@ CliOptions parse_args(int argc, char* argv[])
                 throw UsageError("--anisotropy must be auto, index or resample, got '" + o.anisotropy + "'");
         }
         else if (a.is("--coarsen-base")) o.coarsenBase = true;
+        else if (a.is("--no-budget")) o.noBudget = true;
         else if (a.is("--path")) {
             o.path = a.value();
             if (o.path != "auto" && o.path != "paper" && o.path != "topology")
@@ -276,6 +281,7 @@ int run(const CliOptions& o)
         if (o.epsilonVoxels) eo.fit.epsilonVoxels = *o.epsilonVoxels;
         eo.fit.progress = progress;
         eo.coarsenGuardedBase = o.coarsenBase;
+        eo.autoTriangleBudget = !o.noBudget;
         eo.path = o.path == "topology" ? FitPath::Topology
                   : o.path == "paper"  ? FitPath::Paper
                                        : FitPath::Auto;

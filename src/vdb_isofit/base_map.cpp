@@ -768,8 +768,9 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     st.fineTriangles = fine.triangleCount();
     const size_t target = o.targetTriangles > 0 ? o.targetTriangles
                                                 : size_t(double(fine.triangleCount()) / o.trianglesPerBase);
+    st.targetTriangles = std::max<size_t>(target, 4);
     Simplifier s(fine, o, st);
-    s.run(std::max<size_t>(target, 4));
+    s.run(st.targetTriangles);
 
     BaseMap map;
     map.fine = fine;

@@ -75,6 +75,7 @@ struct BaseMapOptions
 struct BaseMapStats
 {
     size_t fineTriangles = 0, baseTriangles = 0, baseVertices = 0;
+    size_t targetTriangles = 0; ///< the count the collapses aimed at (at least 4)
     size_t collapses = 0, flips = 0, smoothed = 0;
     size_t rejectedLink = 0;    ///< link condition or valence
     size_t rejectedShape = 0;   ///< turn, fold, small angle, long edge

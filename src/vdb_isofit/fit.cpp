@@ -754,8 +754,18 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
 
 /// The topology path: a base map of the level-0 marching-cubes surface and the map-guided fit
 /// (base_map.h, topology_fit.h). The pyramid's coarse levels are not used.
+/// The topology path's triangle budget for a level-0 marching-cubes count (ExtractOptions): Auto weighs
+/// every path's output against it too.
+size_t topology_budget(const ExtractOptions& o, size_t mcTriangles)
+{
+    return std::max(size_t(o.topologyTrianglesOfMC * double(mcTriangles)), std::min(o.topologyMinTriangles, mcTriangles));
+}
+
+/// The topology path. `giveUp` (Auto): when the base map stalls (ExtractOptions::topologyStallFactor), return
+/// at once with stats.topologyStalled set and no mesh.
 FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
-                           const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0)
+                           const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
+                           bool giveUp)
 {
     FitResult res = start_result(volume, pyr);
     FitStats& st = res.stats;
@@ -786,6 +796,19 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
           << bms.seconds << " s";
         say(fo, s.str());
     }
+    if (giveUp && double(bms.baseTriangles) > o.topologyStallFactor * double(bms.targetTriangles)) {
+        // The surface does not coarsen under the map's bounds (link, shape, distance): on the MRI scans the
+        // fit from such a base left 534-1436 vertices off S^0 and was never the closer output, for up to a
+        // third of their run.
+        st.topologyStalled = true;
+        std::ostringstream s;
+        s << "topology path given up: its base map stalled at " << bms.baseTriangles << " triangles, "
+          << std::fixed << std::setprecision(1) << double(bms.baseTriangles) / double(bms.targetTriangles)
+          << "x its target " << bms.targetTriangles;
+        say(fo, s.str());
+        finish_result(volume, res, tStart);
+        return res;
+    }
     res.baseMesh = map.base;
 
     t0 = Clock::now();
@@ -795,8 +818,8 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     st.epsilonVoxels = st.epsilonWorld / f0.voxelSize;
     to.epsilon = st.epsilonWorld;
     to.minEdge = fo.minEdgeVoxels * f0.voxelSize;
-    const size_t budget = std::max(size_t(o.topologyTrianglesOfMC * double(st.baseTrianglesRaw)),
-                                   std::min(o.topologyMinTriangles, st.baseTrianglesRaw));
+    const size_t budget = topology_budget(o, st.baseTrianglesRaw);
+    st.triangleBudget = budget;
     to.maxTriangles = std::min(fo.maxTriangles, std::max<size_t>(1, budget));
     const TopologyFitStats ts = topology_fit(h, map, f0, to);
     st.secondsFit = seconds_since(t0);
@@ -861,47 +884,134 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (!(o.maxTrianglesOfMC > 0.0)) throw OptionError("triangle budget (multiple of MC) must be > 0");
     if (!(o.topologyTrianglesOfMC > 0.0)) throw OptionError("topology path triangle budget (multiple of MC) must be > 0");
     if (!(o.autoMaxErrorVoxels > 0.0)) throw OptionError("auto path error bound must be > 0 voxels");
+    if (!(o.topologyStallFactor > 1.0)) throw OptionError("topology path stall factor must be > 1");
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");
     // phi^0's crossings, for the two-sided measure of every path's output (measure_output)
     std::vector<Vec3> outward0;
     const std::vector<Vec3> crossings0 = surface_crossings(fields[0], &outward0);
-    auto topology = [&](const std::string& why) {
-        say(o.fit, "path: topology (" + why + ")");
-        FitResult r = extract_topology(volume, pyr, fields, o, tStart, crossings0);
-        r.stats.pathReason = why;
+    if (o.path == FitPath::Topology) {
+        say(o.fit, "path: topology (asked for)");
+        FitResult r = extract_topology(volume, pyr, fields, o, tStart, crossings0, false);
+        r.stats.pathReason = "asked for";
         return r;
+    }
+    const double bound = o.autoMaxErrorVoxels;
+    // Auto weighs every output against the topology path's triangle budget (ExtractOptions::autoTriangleBudget).
+    const size_t mcTriangles = pyr.stats.topology.empty() ? 0 : pyr.stats.topology[0].triangles;
+    // Only where the budget is MC's share (topologyTrianglesOfMC), not its floor (topologyMinTriangles):
+    // the issue-8 target counts triangles from 150k MC triangles up, and below it the paper path's finer
+    // outputs keep their shape (femur_fog, MC 108k: 94.7k triangles, valence 6 97%, against the topology
+    // path's 35.1k, 74.5%).
+    const bool budgeted = o.path == FitPath::Auto && o.autoTriangleBudget && mcTriangles > 0 &&
+                          o.topologyTrianglesOfMC * double(mcTriangles) >= double(o.topologyMinTriangles);
+    const size_t budget = budgeted ? topology_budget(o, mcTriangles) : 0;
+    auto within_budget = [&](const FitStats& s) { return !budgeted || s.triangles <= budget; };
+    auto reached = [&](const FitStats& s) {
+        return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
     };
-    if (o.path == FitPath::Topology) return topology("asked for");
+    auto budget_text = [&]() {
+        std::ostringstream s;
+        s << "the budget " << budget << " (" << std::fixed << std::setprecision(2) << o.topologyTrianglesOfMC
+          << " x MC's " << mcTriangles << ")";
+        return s.str();
+    };
+    std::optional<FitResult> topoFit; // the topology path's output, once it ran
+    auto stamp = [&](FitResult& r, const std::string& reason, double paperMiss, double topoMiss) {
+        r.stats.pathReason = reason;
+        r.stats.paperMaxErrorVoxels = paperMiss;
+        r.stats.topologyMaxErrorVoxels = topoMiss;
+        if (r.stats.path != "topology") r.stats.triangleBudget = budget; // the topology path's own (its MC count)
+        r.stats.topologyStalled = topoFit && topoFit->stats.topologyStalled;
+        // the whole run's time: every path that ran
+        r.stats.secondsTotal = seconds_since(tStart) + r.stats.secondsRead + r.stats.secondsPrepare;
+        say(o.fit, "path: " + r.stats.path + " (" + reason + ")");
+    };
+    // The topology path, run at most once; false when it gave up (its base map stalled).
+    auto run_topology = [&](const std::string& why) {
+        if (!topoFit) {
+            say(o.fit, "path: topology tried (" + why + ")");
+            topoFit = extract_topology(volume, pyr, fields, o, tStart, crossings0, true);
+        }
+        return !topoFit->stats.topologyStalled;
+    };
+    auto topo_text = [&](std::ostringstream& s) {
+        const FitStats& t = topoFit->stats;
+        if (t.topologyStalled)
+            s << "; the topology path given up (its base map stalled at " << t.baseTriangles << " triangles)";
+        else
+            s << "; the topology path's " << std::fixed << std::setprecision(2) << auto_miss_voxels(t) << " voxels, "
+              << t.projectionFailures << " off S^0, " << t.foldedEdgesAfterRepair << " folded edge(s), " << t.triangles
+              << " triangles";
+    };
+    // On level 0 alone (the topology guard or the size rule kept no coarser level) the paper path remeshes
+    // level 0's marching-cubes surface (70-98% of its triangles, and its slowest case: the base improvement
+    // of the full-resolution mesh). Where that is beyond the budget, the topology path runs first, and is
+    // taken when it reaches S^0 (measured, session 17: a camel's fog, whose legs dilation joins, 173k ->
+    // 56k triangles and 8.3 -> 4.4 s; the MRI scans' base maps stall, so that costs them the base map).
+    std::ostringstream first;
+    if (budgeted && pyr.levels.size() == 1) {
+        first << "on level 0 alone, where the paper path would remesh MC's " << mcTriangles
+              << " triangles, beyond " << budget_text();
+        if (run_topology(first.str()) && reached(topoFit->stats)) {
+            FitResult r = std::move(*topoFit);
+            std::ostringstream s;
+            s << first.str() << ": the topology path reaches S^0 (" << std::fixed << std::setprecision(2)
+              << auto_miss_voxels(r.stats) << " voxels, " << r.stats.projectionFailures << " off S^0, "
+              << r.stats.triangles << " triangles): taken, the paper path not run";
+            stamp(r, s.str(), -1.0, auto_miss_voxels(r.stats));
+            return r;
+        }
+    }
     FitResult paper = extract_paper(volume, pyr, fields, o, tStart, crossings0, outward0);
     if (o.path == FitPath::Paper) {
         paper.stats.pathReason = "asked for";
         return paper;
     }
-    // Auto. The paper path is cheap, so it runs first and is kept when it reaches S^0: every vertex
-    // projected and no face sample or vertex farther than the bound. Otherwise a coarse level filled a
-    // concavity (the bunny's ears), dilation changed the topology (the guard refused levels), or a thin
-    // feature defeated the projection; the topology path then runs too, and the output is the one closer to
-    // S^0 by the same measure (the paper's on a tie). Measured on the benchmark (docs/TOPOLOGY_PATH.md):
-    // the synthetic cases reach the bound (max 0.13-0.20 voxel) and keep the paper path; so do the small
-    // soak volumes whose paper fit passes, which the topology path would fold (seeds 24, 59, 110 of 150).
+    // Auto. The paper path is cheap, so it runs first and is kept when it reaches S^0 (every vertex
+    // projected and no face sample or vertex farther than the bound) within the budget. Otherwise a coarse
+    // level filled a concavity (the bunny's ears), dilation changed the topology (the guard refused levels), a
+    // thin feature defeated the projection, or the output is beyond the budget; the topology path then runs
+    // too. Measured on the benchmark (docs/TOPOLOGY_PATH.md): the synthetic cases reach the bound (max
+    // 0.13-0.20 voxel) within the budget and keep the paper path; so do the small soak volumes whose paper
+    // fit passes, which the topology path would fold (seeds 24, 59, 110 of 150).
     const double paperMiss = auto_miss_voxels(paper.stats);
-    const double bound = o.autoMaxErrorVoxels;
     auto keep_paper = [&](const std::string& reason) {
-        paper.stats.pathReason = reason;
-        say(o.fit, "path: paper (" + reason + ")");
+        const bool topoRan = topoFit && !topoFit->stats.topologyStalled;
+        stamp(paper, reason, topoRan ? paperMiss : -1.0, topoRan ? auto_miss_voxels(topoFit->stats) : -1.0);
         return std::move(paper);
+    };
+    // the topology path ran first (level 0 alone) and did not reach S^0
+    auto first_text = [&](std::ostringstream& s) {
+        s << first.str();
+        topo_text(s);
+        s << ": not reached; ";
     };
     if (paperMiss <= bound && paper.stats.projectionFailures == 0) {
         std::ostringstream s;
+        if (topoFit) first_text(s);
         s << "the paper path reaches S^0: max error " << std::fixed << std::setprecision(2) << paperMiss
           << " voxels <= " << bound << ", 0 failed projections";
         if (pyr.stats.refusedByGuard > 0)
             s << " (the topology guard refused " << pyr.stats.refusedByGuard << " level(s))";
+        if (within_budget(paper.stats) || topoFit) return keep_paper(s.str());
+        // Beyond the budget (a level count that leaves level 0 uniform steps, a thin tube's adaptive
+        // refinement): the topology path gives the same surface's map within it.
+        s << ", " << paper.stats.triangles << " triangles > " << budget_text();
+        const bool ran = run_topology(s.str());
+        topo_text(s);
+        if (ran && reached(topoFit->stats)) {
+            s << ": the topology path reaches S^0 within the budget: taken";
+            FitResult r = std::move(*topoFit);
+            stamp(r, s.str(), paperMiss, auto_miss_voxels(r.stats));
+            return r;
+        }
+        s << ": the paper path kept";
         return keep_paper(s.str());
     }
     std::ostringstream why;
+    if (topoFit) first_text(why);
     why << "the paper path misses S^0: max error " << std::fixed << std::setprecision(2) << paperMiss << " voxels"
         << (paperMiss > bound ? " > " : " <= ") << bound << ", " << paper.stats.projectionFailures
         << " failed projection(s)";
@@ -910,21 +1020,23 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             << " level(s) (max dilation changes the surface's topology)";
     else if (paper.stats.levels > 1)
         why << " (a coarse level filled a concavity the fit did not recover)";
-    // On level 0 alone (the topology guard kept no coarser level), the paper path's output is level 0's own
+    // On level 0 alone within the budget (small surfaces), the paper path's output is level 0's own
     // marching-cubes surface, improved; within the bound only its failed projections miss S^0, and they lie
     // within the bound too. The topology path would coarsen the same surface through the base map, and it was
     // never closer on such runs (measured: the MRI brain 1.65 voxels against 1.00, aniso_head 1.41 against
-    // 1.00; of the soak's seeds 1..300 one such run, 0.98 against 0.94), for a quarter of the whole run's time
-    // (brain: 5.0 of 20 s). So it is not tried (unless the output keeps a folded edge).
-    if (paper.stats.levels == 1 && paperMiss <= bound && paper.stats.foldedEdgesAfterRepair == 0) {
+    // 1.00; of the soak's seeds 1..300 one such run, 0.98 against 0.94). So it is not tried (unless the
+    // output keeps a folded edge).
+    if (paper.stats.levels == 1 && paperMiss <= bound && paper.stats.foldedEdgesAfterRepair == 0 && !topoFit) {
         why << "; on level 0 alone and within the bound: the topology path, a coarser map of the same surface, "
                "not tried";
         return keep_paper(why.str());
     }
-    auto reached = [&](const FitStats& s) {
-        return auto_miss_voxels(s) <= bound && s.foldedEdgesAfterRepair == 0;
-    };
     auto saturated = [&](const FitStats& s) { return auto_miss_voxels(s) >= o.distance.bandVoxels - 1e-6; };
+    // Of two outputs, `a` is the better when both reach S^0 and only `a` fits the budget, else when closer.
+    auto better = [&](const FitStats& a, const FitStats& b) {
+        if (reached(a) && reached(b) && within_budget(a) != within_budget(b)) return within_budget(a);
+        return closer(a, b);
+    };
     // The paper path again on one level fewer (the coarsest dropped), whose coarse levels fill less. Only
     // for an automatic level count (levels the caller chose are kept), and not for a miss at the distance
     // band (the error is clipped there: scans whose noise no path follows) unless the output folds.
@@ -956,34 +1068,40 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (retry_for(paper.stats)) {
         run_fewer();
         const FitStats& fs = fewerFit->stats;
-        const size_t mcTriangles = pyr.stats.topology.empty() ? 0 : pyr.stats.topology[0].triangles;
-        const double budget = o.topologyTrianglesOfMC * double(mcTriangles);
-        if (reached(fs) && fs.projectionFailures == 0 && mcTriangles > 0 && double(fs.triangles) <= budget) {
+        // MC's share without the topology path's floor: below 150k MC triangles the topology path may
+        // still give fewer (soak seed 763: the retry's 7586 triangles against its 4834, MC 9588)
+        const double retryBudget = o.topologyTrianglesOfMC * double(mcTriangles);
+        if (reached(fs) && fs.projectionFailures == 0 && mcTriangles > 0 && double(fs.triangles) <= retryBudget) {
             FitResult r = std::move(*fewerFit);
             std::ostringstream s;
             s << std::fixed << why.str() << "; the paper path on " << L << " level(s) reaches S^0: " << std::setprecision(2)
               << auto_miss_voxels(r.stats) << " voxels, 0 failed projections, " << r.stats.triangles
-              << " triangles <= the topology path's budget " << std::setprecision(0) << budget
+              << " triangles <= the topology path's budget " << std::setprecision(0) << retryBudget
               << " (" << std::setprecision(2) << o.topologyTrianglesOfMC << " x MC's " << mcTriangles
               << "): taken, the topology path not run";
-            r.stats.pathReason = s.str();
-            r.stats.paperMaxErrorVoxels = paperMiss;
-            r.stats.secondsTotal = seconds_since(tStart) + r.stats.secondsRead + r.stats.secondsPrepare;
-            say(o.fit, "path: " + r.stats.path + " (" + r.stats.pathReason + ")");
+            stamp(r, s.str(), paperMiss, -1.0);
             return r;
         }
     }
-    say(o.fit, "path: topology tried (" + why.str() + ")");
-    FitResult topo = extract_topology(volume, pyr, fields, o, tStart, crossings0);
-    const double topoMiss = auto_miss_voxels(topo.stats);
-    why << "; the topology path's " << topoMiss << " voxels, " << topo.stats.projectionFailures << " off S^0";
-    // Closer to S^0 (closer()): the smaller maximum, then the smaller share of the area beyond the bound.
-    const double paperShare = paper.stats.error.areaShareAboveBound, topoShare = topo.stats.error.areaShareAboveBound;
-    why << " (" << std::setprecision(3) << 100.0 * topoShare << "% of the area beyond the bound, the paper path's "
-        << 100.0 * paperShare << "%)";
-    const bool topoCloser = closer(topo.stats, paper.stats);
-    FitResult pick = topoCloser ? std::move(topo) : std::move(paper);
-    why << (topoCloser ? ": topology path taken" : ": not closer, paper path kept");
+    const bool ranBefore = topoFit.has_value();
+    const bool topoUsable = run_topology(why.str());
+    if (!ranBefore) topo_text(why);
+    const double topoMiss = topoUsable ? auto_miss_voxels(topoFit->stats) : -1.0;
+    FitResult pick;
+    if (!topoUsable) {
+        why << ": the paper path kept";
+        pick = std::move(paper);
+    } else {
+        // Closer to S^0 (closer()): the smaller maximum, then the smaller share of the area beyond the bound;
+        // where both reach S^0, the one within the budget.
+        const double paperShare = paper.stats.error.areaShareAboveBound;
+        const double topoShare = topoFit->stats.error.areaShareAboveBound;
+        why << " (" << std::setprecision(3) << 100.0 * topoShare << "% of the area beyond the bound, the paper path's "
+            << 100.0 * paperShare << "%)";
+        const bool topoBetter = better(topoFit->stats, paper.stats);
+        pick = topoBetter ? std::move(*topoFit) : std::move(paper);
+        why << (topoBetter ? ": topology path taken" : ": not better, paper path kept");
+    }
     // Both missed: the retry's output is weighed against the pick (unless the pick saturates without
     // folding, as above; macaque, 3 voxels on every path, is retried for its 63 folded edges, 4 after on 3
     // levels, for 2.1x the time). A retry that already ran (before the topology path, beyond its triangle
@@ -994,22 +1112,17 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         FitResult& r = *fewerFit;
         const double miss = auto_miss_voxels(r.stats);
         why << "; the paper path on " << L << " level(s): " << std::setprecision(2) << miss << " voxels, "
-            << r.stats.foldedEdgesAfterRepair << " folded edge(s)";
+            << r.stats.foldedEdgesAfterRepair << " folded edge(s), " << r.stats.triangles << " triangles";
         // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
-        // and is closer.
+        // and is better.
         const size_t folds = r.stats.foldedEdgesAfterRepair, pickFolds = pick.stats.foldedEdgesAfterRepair;
         if ((folds < pickFolds && miss <= std::max(bound, auto_miss_voxels(pick.stats))) ||
-            (folds <= pickFolds && closer(r.stats, pick.stats))) {
+            (folds <= pickFolds && better(r.stats, pick.stats))) {
             why << ": taken";
             pick = std::move(r);
         }
     }
-    pick.stats.pathReason = why.str();
-    pick.stats.paperMaxErrorVoxels = paperMiss;
-    pick.stats.topologyMaxErrorVoxels = topoMiss;
-    // the whole run's time: both paths ran
-    pick.stats.secondsTotal = seconds_since(tStart) + pick.stats.secondsRead + pick.stats.secondsPrepare;
-    say(o.fit, "path: " + pick.stats.path + " (" + pick.stats.pathReason + ")");
+    stamp(pick, why.str(), paperMiss, topoMiss);
     return pick;
 }
 

@@ -166,11 +166,16 @@ struct FitStats
     std::string levelReason;           ///< why that many (pyramid.h)
     std::string path;                  ///< "paper" (pyramid coarse-to-fine) or "topology" (base map of level 0)
     std::string pathReason;            ///< why that path (ExtractOptions::path)
-    /// auto path, when both paths ran (the paper path missed S^0): each one's miss, the larger of the max
-    /// face-sample and the max vertex error (voxels of level 0); else -1
+    /// auto path, each path's miss where Auto weighed it against another output (the topology path's also
+    /// where it ran first and was taken): the larger of the max face-sample and the max vertex error
+    /// (voxels of level 0); else -1
     double paperMaxErrorVoxels = -1.0;
     double topologyMaxErrorVoxels = -1.0;
     size_t offSurfaceVertices = 0;     ///< topology path: output vertices left on the fine mesh, not on S^0
+    /// Auto gave the topology path up: its base map stalled above ExtractOptions::topologyStallFactor x
+    /// its target (the output is another path's)
+    bool topologyStalled = false;
+    size_t triangleBudget = 0;         ///< Auto's (and the topology path's) triangle budget; 0 = none
     std::vector<double> voxelSize;     ///< per level, world units
     std::vector<size_t> activeVoxels;  ///< per level
     // base mesh
@@ -211,11 +216,14 @@ struct FitStats
 enum class FitPath
 {
     Auto,     ///< the paper's pyramid path, kept when it reaches S^0 (max error <= autoMaxErrorVoxels, every
-              ///< vertex projected); else the topology path (topology_fit.h) runs too and the output closer to
-              ///< S^0 is taken (a coarse level filled a concavity, or dilation changed the topology);
-              ///< where both miss (or the pick keeps a folded edge) and the level count was automatic, the
-              ///< paper path again on one level fewer, kept when closer without more folded edges. Cost: one
-              ///< more paper fit, on failure only
+              ///< vertex projected) within the triangle budget (ExtractOptions::autoTriangleBudget); else the
+              ///< topology path (topology_fit.h) runs too and the output closer to S^0 is taken (a coarse level
+              ///< filled a concavity, or dilation changed the topology), or, both within the bound, the one
+              ///< within the budget; on level 0 alone beyond the budget the topology path runs first and is
+              ///< kept when it reaches S^0; a topology path whose base map stalls is given up
+              ///< (ExtractOptions::topologyStallFactor); where both miss (or the pick keeps a folded edge) and
+              ///< the level count was automatic, the paper path again on one level fewer, kept when better
+              ///< without more folded edges. Cost: one more paper fit, on failure only
     Paper,    ///< always the pyramid path (paper section 4)
     Topology  ///< always the base map of the level-0 surface (base_map.h, topology_fit.h)
 };
@@ -238,6 +246,18 @@ struct ExtractOptions
     /// topology path: the budget is at least min(this, MC's count), triangles (the 25% target is for MC
     /// counts >= 150k; smaller surfaces get up to this many for the error bounds), >= 1
     size_t topologyMinTriangles = 37500;
+    /// Auto: the topology path's budget (above) is every path's. An output that reaches S^0 (within
+    /// autoMaxErrorVoxels, no folded edge) and fits it is preferred to one that reaches S^0 beyond it: a
+    /// paper-path output beyond it lets the topology path run too, and on level 0 alone (the paper path
+    /// remeshes marching cubes there: 70-98% of its triangles) the topology path runs first. Measured on
+    /// mesh-derived volumes whose handles or gaps dilation closes (docs/TOPOLOGY_PATH.md, session 17): a
+    /// camel's fog 173k -> 56k triangles (MC 225k), 8.3 -> 4.4 s. false: closeness to S^0 alone decides
+    bool autoTriangleBudget = true;
+    /// Auto: the topology path is given up (its fit not run, its output not weighed) when the base map ends
+    /// above this multiple of its target count: the level-0 surface does not coarsen under the map's bounds
+    /// (measured: the MRI scans 2.8-9x, ending 534-1436 vertices off S^0; every benchmark case whose topology
+    /// output was taken, and the mesh-derived ones, reach the target), > 1
+    double topologyStallFactor = 2.0;
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
     DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
     BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h
