@@ -288,6 +288,46 @@ TEST_CASE("anisotropic voxels (default, Auto): index space up to a stretch of 2,
     CHECK_THROWS_AS(make_volume(make_fog_grid(s, scale(0.5, 0.5, 1.25)), bad), OptionError);
 }
 
+TEST_CASE("anisotropic voxels resampled: bit for bit the same grid for any thread count and run", "[volume][threads]")
+{
+    // OpenVDB's GridTransformer gave the CT liver (0.62 x 0.62 x 1.33) a different resampled grid from run
+    // to run (per-thread trees merged in any order, each leaf's box stepped by accumulated increments), so
+    // the mesh differed too; resample_trilinear() in volume.cpp samples each voxel at its own position.
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = standard_shape(ShapeKind::Vessel, 48, h);
+        auto xf = openvdb::math::Transform::createLinearTransform(h);
+        xf->preScale(openvdb::Vec3d(0.5, 0.5, 1.4)); // stretch 2.8: resampled by default
+        for (bool ls : {false, true}) {
+            CAPTURE(h, ls);
+            auto grid = ls ? make_level_set_grid(shape, xf, 3.0) : make_fog_grid(shape, xf);
+            VolumeOptions vo;
+            vo.iso = ls ? 0.0 : 500.0;
+            std::vector<Volume> runs;
+            for (int threads : {2, 1, 2, 2}) {
+                tbb::global_control gc(tbb::global_control::max_allowed_parallelism, size_t(threads));
+                runs.push_back(make_volume(grid, vo));
+            }
+            const Volume& ref = runs.front();
+            REQUIRE(ref.resampled);
+            CHECK(ref.voxelSize == Approx(0.5 * h));
+            CHECK(ref.phi->tree().leafCount() > 100); // enough leaves for the threads to share them
+            for (size_t k = 1; k < runs.size(); ++k) {
+                CAPTURE(k);
+                const Volume& v = runs[k];
+                CHECK(v.activeVoxels == ref.activeVoxels);
+                CHECK(v.phi->tree().leafCount() == ref.phi->tree().leafCount());
+                auto acc = ref.phi->getConstAccessor();
+                size_t differ = 0;
+                for (auto it = v.phi->cbeginValueAll(); it; ++it) {
+                    const float a = *it, b = acc.getValue(it.getCoord());
+                    differ += std::memcmp(&a, &b, sizeof(float)) != 0 || acc.isValueOn(it.getCoord()) != it.isValueOn();
+                }
+                CHECK(differ == 0);
+            }
+        }
+    }
+}
+
 TEST_CASE("read_volume: a file cut anywhere in its voxel data is an InputError, a whole one reads exactly",
           "[volume][errors]")
 {

@@ -12,7 +12,7 @@
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Count.h>
-#include <openvdb/tools/GridTransformer.h>
+#include <openvdb/tools/Prune.h>
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/SignedFloodFill.h>
 #include <openvdb/tools/ValueTransformer.h>
@@ -20,6 +20,7 @@
 #include <openvdb/tree/LeafManager.h>
 
 #include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/tick_count.h>
 
@@ -27,6 +28,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <memory>
 #include <sstream>
 
 namespace vdb_isofit {
@@ -48,6 +51,83 @@ std::string join(const std::vector<std::string>& v)
     std::string out;
     for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + v[i];
     return out.empty() ? "none" : out;
+}
+
+/// Trilinear resampling of `in` (linear transform) onto `target` (linear), the same for any thread count
+/// and run: each output voxel is sampled at its own back-projected position, in parallel over output leaves
+/// made independently and inserted in origin order. (OpenVDB's GridTransformer steps through each input
+/// leaf's output box by accumulated increments and merges per-thread trees, so a voxel that two leaves'
+/// boxes share gets either one's rounding: the liver's resampled grid, and so its mesh, differed from run
+/// to run; measured in session 17.) Active where a sample's stencil holds an active voxel (BoxSampler), as
+/// there; a level set keeps leaves only and gets its inside sign back by flood fill, as there.
+/// Cost: O(output voxels near the input's leaves and non-background tiles).
+openvdb::FloatGrid::Ptr resample_trilinear(const openvdb::FloatGrid& in, openvdb::math::Transform::Ptr target,
+                                           bool levelSet)
+{
+    using openvdb::Coord;
+    using openvdb::Vec3d;
+    using LeafT = openvdb::FloatTree::LeafNodeType;
+    auto out = openvdb::FloatGrid::create(in.background());
+    out->setTransform(target);
+    const openvdb::math::Transform& src = in.transform();
+    // output index -> input index
+    auto toInput = [&](const Vec3d& xyz) { return src.worldToIndex(target->indexToWorld(xyz)); };
+    auto toOutput = [&](const Vec3d& ijk) { return target->worldToIndex(src.indexToWorld(ijk)); };
+    // The output leaves a box of input voxels reaches: its samples lie within one voxel of it (the
+    // trilinear stencil), so the output box of the box grown by one, and one voxel more for rounding.
+    std::vector<Coord> origins;
+    auto reach = [&](const openvdb::CoordBBox& box) {
+        Vec3d lo(std::numeric_limits<double>::max()), hi(-std::numeric_limits<double>::max());
+        for (int c = 0; c < 8; ++c) {
+            const Vec3d p((c & 1 ? box.max().x() + 1 : box.min().x() - 1), (c & 2 ? box.max().y() + 1 : box.min().y() - 1),
+                          (c & 4 ? box.max().z() + 1 : box.min().z() - 1));
+            const Vec3d q = toOutput(p);
+            lo = openvdb::math::minComponent(lo, q);
+            hi = openvdb::math::maxComponent(hi, q);
+        }
+        const Coord a = Coord::floor(lo).offsetBy(-1), b = Coord::ceil(hi).offsetBy(1);
+        const int m = ~int(LeafT::DIM - 1);
+        for (int x = a.x() & m; x <= b.x(); x += LeafT::DIM)
+            for (int y = a.y() & m; y <= b.y(); y += LeafT::DIM)
+                for (int z = a.z() & m; z <= b.z(); z += LeafT::DIM) origins.emplace_back(x, y, z);
+    };
+    for (auto it = in.tree().cbeginLeaf(); it; ++it) reach(it->getNodeBoundingBox());
+    if (!levelSet) {
+        auto tiles = in.tree().cbeginValueAll();
+        tiles.setMaxDepth(tiles.getLeafDepth() - 1); // tiles only
+        for (; tiles; ++tiles) {
+            if (!tiles.isTileValue() || (!tiles.isValueOn() && *tiles == in.background())) continue;
+            openvdb::CoordBBox box;
+            tiles.getBoundingBox(box);
+            reach(box);
+        }
+    }
+    std::sort(origins.begin(), origins.end());
+    origins.erase(std::unique(origins.begin(), origins.end()), origins.end());
+    std::vector<LeafT*> leaves(origins.size(), nullptr);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, origins.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
+        openvdb::tree::ValueAccessor<const openvdb::FloatTree> acc(in.tree());
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            auto leaf = std::make_unique<LeafT>(origins[i], in.background(), false);
+            bool keep = false;
+            for (openvdb::Index n = 0; n < LeafT::SIZE; ++n) {
+                const Coord xyz = leaf->offsetToGlobalCoord(n);
+                float v = in.background();
+                const bool on = openvdb::tools::BoxSampler::sample(acc, toInput(xyz.asVec3d()), v);
+                if (on) leaf->setValueOn(n, v);
+                else leaf->setValueOnly(n, v);
+                keep = keep || on || v != in.background();
+            }
+            if (keep) leaves[i] = leaf.release();
+        }
+    });
+    for (LeafT* leaf : leaves)
+        if (leaf) out->tree().addLeaf(leaf);
+    if (levelSet) {
+        openvdb::tools::pruneLevelSet(out->tree());
+        openvdb::tools::signedFloodFill(out->tree());
+    }
+    return out;
 }
 
 bool is_scalar_supported(const openvdb::GridBase& g)
@@ -549,18 +629,11 @@ Volume prepare(openvdb::GridBase::ConstPtr input, openvdb::GridBase::Ptr owned, 
     } else if (!cubic) {
         auto target = openvdb::math::Transform::createLinearTransform(hmin);
         target->postTranslate(xform.indexToWorld(openvdb::Vec3d(0.0)));
-        auto out = openvdb::FloatGrid::create(phi->background());
-        out->setTransform(target);
+        // Trilinear values; a level set's inside sign restored by flood fill (resampleToMatch would
+        // rebuild it through a mesh instead).
+        auto out = resample_trilinear(*phi, target, kind == VolumeKind::LevelSet);
         out->setName(phi->getName());
         out->setGridClass(phi->getGridClass());
-        if (kind == VolumeKind::LevelSet) {
-            // Resample the values (trilinear), then restore the inside sign of inactive voxels by flood
-            // fill; resampleToMatch would instead rebuild the level set through a mesh.
-            openvdb::util::NullInterrupter interrupter;
-            openvdb::tools::doResampleToMatch<openvdb::tools::BoxSampler>(*phi, *out, interrupter);
-        } else {
-            openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*phi, *out);
-        }
         phi = out;
         v.resampled = true;
         std::string why;
