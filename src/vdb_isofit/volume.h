@@ -28,11 +28,12 @@
 ///   grids). The map is affine, so the surface found is exactly the input's trilinear iso-surface and
 ///   marching cubes on the input's own cells gives the same topology as OpenVDB's mesher on the input;
 ///   distances and angles are measured in the working space, within the spacing ratio of the world's.
-///   Anisotropy::Resample instead resamples the values to cubic voxels at the smallest spacing with
-///   OpenVDB's trilinear (BoxSampler) grid resampling (tools::resampleToMatch for fog volumes;
-///   tools::doResampleToMatch followed by a signed flood fill for level sets, so that the level set's values
-///   are resampled rather than rebuilt through a mesh): finer, but new samples change the topology of thin
-///   parts (the CGAL CT skull: 1 component / genus 4 against OpenVDB MC's 2 / 2 on the input).
+///   Anisotropy::Resample instead resamples the values to cubic voxels at the smallest spacing, trilinear
+///   (OpenVDB's BoxSampler at each voxel's own position, in parallel over output leaves: the same grid for
+///   any thread count and run, which OpenVDB's GridTransformer does not give; level sets get a signed flood
+///   fill after, so that their values are resampled rather than rebuilt through a mesh): finer, but new
+///   samples change the topology of thin parts (the CGAL CT skull: 1 component / genus 4 against OpenVDB
+///   MC's 2 / 2 on the input).
 /// - Non-linear (frustum) transforms are rejected with an InputError.
 ///
 /// Reading is bounded: the file's structure is checked against its size first (vdb_check.h), so a corrupt file fails at
