@@ -353,6 +353,49 @@ TEST_CASE("base map: the batched collapse loop makes the edits of the one-at-a-t
                     OptionError);
 }
 
+TEST_CASE("base map: giveUpAboveTarget stops a map that cannot reach its target after the first sweep", "[topology_fit]")
+{
+    for (double h : {0.005, 1.0, 3.7}) {
+        const Mesh fine = extract_base_mesh(*make_volume(make_level_set_grid(two_spheres(h, 2.0), h)).phi);
+        BaseMapOptions o;
+        o.voxelSize = h;
+        BaseMapStats reach;
+        const BaseMap full = build_base_map(fine, o, &reach);
+        // the default target is reached: giving up above 2x it changes nothing
+        o.giveUpAboveTarget = 2.0;
+        BaseMapStats same;
+        const BaseMap kept = build_base_map(fine, o, &same);
+        CHECK_FALSE(same.stalled);
+        CHECK(kept.base.triangles == full.base.triangles);
+        CHECK(kept.fineFace == full.fineFace);
+        // edges of at most 1.5 voxels cannot make a base of 8 triangles: stopped after one sweep, no map
+        o.targetTriangles = 8;
+        o.maxEdgeVoxels = 1.5;
+        BaseMapStats st;
+        const BaseMap none = build_base_map(fine, o, &st);
+        INFO("voxel " << h << ": " << st.baseTriangles << " triangles after the first sweep, target " << st.targetTriangles);
+        CHECK(st.stalled);
+        CHECK(st.targetTriangles == 8);
+        CHECK(st.baseTriangles > 16);
+        CHECK(st.baseTriangles < fine.triangleCount());
+        CHECK(none.base.triangles.empty());
+        CHECK(none.fineFace.empty());
+        CHECK(st.flips == 0);
+        CHECK(st.smoothed == 0);
+        // without the option the same map runs to its end
+        o.giveUpAboveTarget = 0.0;
+        BaseMapStats all;
+        const BaseMap done = build_base_map(fine, o, &all);
+        CHECK_FALSE(all.stalled);
+        CHECK_FALSE(done.base.triangles.empty());
+        CHECK(all.baseTriangles <= st.baseTriangles);
+    }
+    BaseMapOptions bad;
+    bad.giveUpAboveTarget = 0.5;
+    CHECK_THROWS_AS(build_base_map(extract_base_mesh(*make_volume(make_level_set_grid(two_spheres(1.0, 2.0), 1.0)).phi), bad),
+                    OptionError);
+}
+
 TEST_CASE("base map: the patch search structure gives the nearest point of measuring every triangle", "[topology_fit]")
 {
     // closest_on_patches() prunes by chunk and triangle boxes (BaseMap::patchBoxes); the answer must be the

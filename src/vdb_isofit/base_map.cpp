@@ -707,6 +707,10 @@ public:
                 for (; i < entries.size(); ++i) q.push(entries[i]); // not reached: popped again in order
             }
             if (stats.collapses == before) break;
+            if (pass == 0 && opt.giveUpAboveTarget > 0 && double(aliveTris) > opt.giveUpAboveTarget * double(target)) {
+                stats.stalled = true;
+                return;
+            }
         }
         for (int r = 0; r < std::max(opt.flipRounds, opt.smoothRounds); ++r) {
             size_t flips = 0;
@@ -758,10 +762,11 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     if (!(o.voxelSize > 0) || !(o.trianglesPerBase >= 1) || !(o.maxEdgeVoxels > 0) || !(o.maxErrorVoxels > 0) ||
         !(o.maxNormalDeviationDegrees > 0 && o.maxNormalDeviationDegrees <= 180) ||
         !(o.maxTurnDegrees > 0 && o.maxTurnDegrees <= 180) || !(o.minAngleDegrees >= 0 && o.minAngleDegrees <= 60) ||
-        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0 || o.batch < 1)
+        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0 || o.batch < 1 ||
+        !(o.giveUpAboveTarget == 0.0 || o.giveUpAboveTarget > 1.0))
         throw OptionError("build_base_map: need voxelSize > 0, trianglesPerBase >= 1, maxEdgeVoxels > 0, "
                           "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds and smoothRounds >= 0, "
-                          "batch >= 1");
+                          "batch >= 1, giveUpAboveTarget 0 or > 1");
     const ValidationReport rep = validate(fine, ValidateOptions{0.0, 180.0, false});
     if (!rep.ok()) throw InputError("build_base_map: the fine mesh must be closed, manifold and oriented: " + rep.message);
     BaseMapStats st;
@@ -771,6 +776,12 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     st.targetTriangles = std::max<size_t>(target, 4);
     Simplifier s(fine, o, st);
     s.run(st.targetTriangles);
+    if (st.stalled) {
+        st.baseTriangles = s.aliveTris;
+        st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        if (statsOut) *statsOut = st;
+        return BaseMap{};
+    }
 
     BaseMap map;
     map.fine = fine;

@@ -70,6 +70,10 @@ struct BaseMapOptions
     /// of the one-at-a-time loop (1) for any value, only the time depends on it (hand level set, MC + base
     /// map + topology fit, 2 threads: 1 4.2-5.1 s, 8 3.6 s, 16 3.5-3.6 s, 32 3.5-3.6 s, 64 3.7-3.8 s)
     int batch = 16;
+    /// > 1: stop after the first sweep when the base is still above this multiple of the target (the surface
+    /// does not coarsen under the bounds: noisy scans), and return an empty map with BaseMapStats::stalled
+    /// set, without the flips, smoothing and patches; 0 = always finish (>= 0, not in (0, 1])
+    double giveUpAboveTarget = 0.0;
 };
 
 struct BaseMapStats
@@ -82,6 +86,7 @@ struct BaseMapStats
     size_t rejectedMap = 0;     ///< a fine vertex would be too far from (or facing away from) the base
     double maxAssignedDistance = 0.0; ///< world units: farthest fine vertex from its base triangle
     double seconds = 0.0;
+    bool stalled = false; ///< given up (BaseMapOptions::giveUpAboveTarget): the map is empty
 };
 
 /// The base mesh and the map. Base triangle indices are those of `base.triangles`.

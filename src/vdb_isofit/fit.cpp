@@ -781,6 +781,7 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     t0 = Clock::now();
     BaseMapOptions bo = o.baseMap;
     bo.voxelSize = f0.voxelSize;
+    if (giveUp) bo.giveUpAboveTarget = o.topologyStallFactor;
     BaseMapStats bms;
     const BaseMap map = build_base_map(fine, bo, &bms);
     st.secondsDecimate = seconds_since(t0);
@@ -796,13 +797,15 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
           << bms.seconds << " s";
         say(fo, s.str());
     }
-    if (giveUp && double(bms.baseTriangles) > o.topologyStallFactor * double(bms.targetTriangles)) {
+    if (bms.stalled) {
         // The surface does not coarsen under the map's bounds (link, shape, distance): on the MRI scans the
         // fit from such a base left 534-1436 vertices off S^0 and was never the closer output, for up to a
-        // third of their run.
+        // third of their run. The map stops after its first sweep (its later sweeps took 3% off the brain's
+        // count, its flips, smoothing and patches 1.2 s).
         st.topologyStalled = true;
+        st.baseTriangles = bms.baseTriangles;
         std::ostringstream s;
-        s << "topology path given up: its base map stalled at " << bms.baseTriangles << " triangles, "
+        s << "topology path given up: its base map stalled at " << bms.baseTriangles << " triangles after its first sweep, "
           << std::fixed << std::setprecision(1) << double(bms.baseTriangles) / double(bms.targetTriangles)
           << "x its target " << bms.targetTriangles;
         say(fo, s.str());
