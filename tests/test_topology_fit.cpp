@@ -518,8 +518,16 @@ double quarter_of_mc(const Volume& vol)
     return 0.25 * double(surface_topology(*vol.phi->deepCopy(), 1.0).triangles);
 }
 
-void check_valid_as_mc(const FitResult& r, const Volume& vol)
+/// A topology-path output Auto took within its budget: the budget a quarter of MC (the topology path counts
+/// its own marching-cubes mesh, after the manifold repair), the count within it, S^0 reached, no fold,
+/// valid, MC's topology.
+void check_topology_within_budget(const FitResult& r, const Volume& vol, const ExtractOptions& eo)
 {
+    CHECK(r.stats.path == "topology");
+    CHECK(double(r.stats.triangleBudget) == Approx(quarter_of_mc(vol)).epsilon(0.05));
+    CHECK(r.stats.triangles <= r.stats.triangleBudget);
+    CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= eo.autoMaxErrorVoxels);
+    CHECK(r.stats.foldedEdgesAfterRepair == 0);
     const ValidationReport rep = validate(r.mesh);
     INFO(rep.message);
     CHECK(rep.ok());
@@ -543,17 +551,11 @@ TEST_CASE("topology path: on level 0 alone beyond the triangle budget Auto runs 
         const FitResult r = extract(vol, eo);
         INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
         CHECK(r.stats.levels == 1);
-        CHECK(r.stats.path == "topology");
+        check_topology_within_budget(r, vol, eo);
         CHECK(r.stats.pathReason.find("on level 0 alone") != std::string::npos);
         CHECK(r.stats.pathReason.find("the paper path not run") != std::string::npos);
         CHECK(r.stats.paperMaxErrorVoxels < 0.0);
         CHECK(r.stats.topologyMaxErrorVoxels >= 0.0);
-        // the topology path's budget counts its own marching-cubes mesh (after the manifold repair)
-        CHECK(double(r.stats.triangleBudget) == Approx(quarter_of_mc(vol)).epsilon(0.05));
-        CHECK(r.stats.triangles <= r.stats.triangleBudget);
-        CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= eo.autoMaxErrorVoxels);
-        CHECK(r.stats.foldedEdgesAfterRepair == 0);
-        check_valid_as_mc(r, vol);
         // without the budget the paper path's one-level remesh is kept, three times the triangles
         ExtractOptions nb = eo;
         nb.autoTriangleBudget = false;
@@ -581,15 +583,10 @@ TEST_CASE("topology path: a paper output beyond the triangle budget gives way to
         const FitResult r = extract(vol, eo);
         INFO("voxel " << h << ": " << r.stats.path << " (" << r.stats.pathReason << ")");
         CHECK(r.stats.levels >= 2);
-        CHECK(r.stats.path == "topology");
+        check_topology_within_budget(r, vol, eo);
         CHECK(r.stats.pathReason.find("the paper path reaches S^0") != std::string::npos);
         CHECK(r.stats.pathReason.find("within the budget: taken") != std::string::npos);
         CHECK(r.stats.paperMaxErrorVoxels >= 0.0); // both ran
-        // the topology path's budget counts its own marching-cubes mesh (after the manifold repair)
-        CHECK(double(r.stats.triangleBudget) == Approx(quarter_of_mc(vol)).epsilon(0.05));
-        CHECK(r.stats.triangles <= r.stats.triangleBudget);
-        CHECK(std::max(r.stats.error.maxVoxels, r.stats.error.vertexMaxVoxels) <= eo.autoMaxErrorVoxels);
-        check_valid_as_mc(r, vol);
         ExtractOptions nb = eo;
         nb.autoTriangleBudget = false;
         const FitResult p = extract(vol, nb);

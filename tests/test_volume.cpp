@@ -25,6 +25,18 @@ using namespace vdb_isofit::test;
 
 namespace {
 
+/// Values of `a` (all of them, tiles included) that differ from `b`'s bit for bit or in their active state.
+size_t values_differ(const openvdb::FloatGrid& a, const openvdb::FloatGrid& b)
+{
+    auto acc = b.getConstAccessor();
+    size_t differ = 0;
+    for (auto it = a.cbeginValueAll(); it; ++it) {
+        const float x = *it, y = acc.getValue(it.getCoord());
+        differ += std::memcmp(&x, &y, sizeof(float)) != 0 || acc.isValueOn(it.getCoord()) != it.isValueOn();
+    }
+    return differ;
+}
+
 void write_vdb(const std::string& path, const openvdb::GridPtrVec& grids)
 {
     openvdb::io::File f(path);
@@ -316,13 +328,7 @@ TEST_CASE("anisotropic voxels resampled: bit for bit the same grid for any threa
                 const Volume& v = runs[k];
                 CHECK(v.activeVoxels == ref.activeVoxels);
                 CHECK(v.phi->tree().leafCount() == ref.phi->tree().leafCount());
-                auto acc = ref.phi->getConstAccessor();
-                size_t differ = 0;
-                for (auto it = v.phi->cbeginValueAll(); it; ++it) {
-                    const float a = *it, b = acc.getValue(it.getCoord());
-                    differ += std::memcmp(&a, &b, sizeof(float)) != 0 || acc.isValueOn(it.getCoord()) != it.isValueOn();
-                }
-                CHECK(differ == 0);
+                CHECK(values_differ(*v.phi, *ref.phi) == 0);
             }
         }
     }
@@ -390,13 +396,7 @@ TEST_CASE("read_volume gives make_volume's phi bit for bit, at any voxel size an
                 CHECK(v.activeVoxels == ref.activeVoxels);
                 CHECK(v.phi->tree().leafCount() == ref.phi->tree().leafCount());
                 CHECK(v.phi->background() == ref.phi->background());
-                auto acc = ref.phi->getConstAccessor();
-                size_t differ = 0;
-                for (auto it = v.phi->cbeginValueAll(); it; ++it) {
-                    const float a = *it, b = acc.getValue(it.getCoord());
-                    differ += std::memcmp(&a, &b, sizeof(float)) != 0 || acc.isValueOn(it.getCoord()) != it.isValueOn();
-                }
-                CHECK(differ == 0);
+                CHECK(values_differ(*v.phi, *ref.phi) == 0);
             }
         }
     }
