@@ -752,8 +752,6 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
     return res;
 }
 
-/// The topology path: a base map of the level-0 marching-cubes surface and the map-guided fit
-/// (base_map.h, topology_fit.h). The pyramid's coarse levels are not used.
 /// The topology path's triangle budget for a level-0 marching-cubes count (ExtractOptions): Auto weighs
 /// every path's output against it too.
 size_t topology_budget(const ExtractOptions& o, size_t mcTriangles)
@@ -761,8 +759,10 @@ size_t topology_budget(const ExtractOptions& o, size_t mcTriangles)
     return std::max(size_t(o.topologyTrianglesOfMC * double(mcTriangles)), std::min(o.topologyMinTriangles, mcTriangles));
 }
 
-/// The topology path. `giveUp` (Auto): when the base map stalls (ExtractOptions::topologyStallFactor), return
-/// at once with stats.topologyStalled set and no mesh.
+/// The topology path: a base map of the level-0 marching-cubes surface and the map-guided fit
+/// (base_map.h, topology_fit.h). The pyramid's coarse levels are not used. `giveUp` (Auto): when the base
+/// map stalls (ExtractOptions::topologyStallFactor), return after it with stats.topologyStalled set and no
+/// mesh.
 FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::vector<LevelField>& fields,
                            const ExtractOptions& o, Clock::time_point tStart, const std::vector<Vec3>& crossings0,
                            bool giveUp)
@@ -952,7 +952,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // level 0's marching-cubes surface (70-98% of its triangles, and its slowest case: the base improvement
     // of the full-resolution mesh). Where that is beyond the budget, the topology path runs first, and is
     // taken when it reaches S^0 (measured, session 17: a camel's fog, whose legs dilation joins, 173k ->
-    // 56k triangles and 8.3 -> 4.4 s; the MRI scans' base maps stall, so that costs them the base map).
+    // 56k triangles and 8.3 -> 2.6-3.1 s; the MRI scans' base maps stall, which costs them its first sweep).
     std::ostringstream first;
     if (budgeted && pyr.levels.size() == 1) {
         first << "on level 0 alone, where the paper path would remesh MC's " << mcTriangles

@@ -251,12 +251,13 @@ struct ExtractOptions
     /// paper-path output beyond it lets the topology path run too, and on level 0 alone (the paper path
     /// remeshes marching cubes there: 70-98% of its triangles) the topology path runs first. Measured on
     /// mesh-derived volumes whose handles or gaps dilation closes (docs/TOPOLOGY_PATH.md, session 17): a
-    /// camel's fog 173k -> 56k triangles (MC 225k), 8.3 -> 4.4 s. false: closeness to S^0 alone decides
+    /// camel's fog 173k -> 56k triangles (MC 225k), 8.3 -> 2.6-3.1 s. false: closeness to S^0 alone decides
     bool autoTriangleBudget = true;
-    /// Auto: the topology path is given up (its fit not run, its output not weighed) when the base map ends
-    /// above this multiple of its target count: the level-0 surface does not coarsen under the map's bounds
-    /// (measured: the MRI scans 2.8-9x, ending 534-1436 vertices off S^0; every benchmark case whose topology
-    /// output was taken, and the mesh-derived ones, reach the target), > 1
+    /// Auto: the topology path is given up (its fit not run, its output not weighed) when the base map's
+    /// first sweep ends above this multiple of its target count (BaseMapOptions::giveUpAboveTarget): the
+    /// level-0 surface does not coarsen under the map's bounds (measured: the MRI scans 2.8-9x, whose fits
+    /// ended 534-1436 vertices off S^0; every benchmark case whose topology output was taken, and the
+    /// mesh-derived ones, reach the target in that sweep), > 1
     double topologyStallFactor = 2.0;
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
     DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
