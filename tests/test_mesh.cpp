@@ -113,6 +113,55 @@ TEST_CASE("two disjoint surfaces are two components", "[mesh]")
     for (size_t t = 0; t < a.triangleCount(); ++t) CHECK(topo.componentOfTriangle[t] == (t < 8 ? 0 : 1));
 }
 
+TEST_CASE("remove_small_components drops the small components and keeps the largest", "[mesh]")
+{
+    // an octahedron (8 triangles, 2 across), a tetrahedron scaled to 0.5 across and another scaled to 3,
+    // each appended as its own component; vertex levels carried along
+    auto append = [](Mesh& m, const Mesh& b, double scale, const Vec3& at, int level) {
+        const int off = static_cast<int>(m.points.size());
+        for (const Vec3& p : b.points) {
+            m.points.push_back(p * scale + at);
+            m.vertexLevel.push_back(level);
+        }
+        for (const Tri& t : b.triangles) m.triangles.push_back(Tri{t[0] + off, t[1] + off, t[2] + off});
+    };
+    Mesh m;
+    append(m, tetrahedron(), 0.25, Vec3(0, 0, 0), 1);  // 0.5 across
+    append(m, octahedron(), 1.0, Vec3(10, 0, 0), 2);   // 2 across
+    append(m, tetrahedron(), 1.5, Vec3(-10, 0, 0), 3); // 3 across
+    REQUIRE(validate(m).ok());
+    REQUIRE(mesh_topology(m).components == 3);
+    SECTION("under 1: the small tetrahedron only")
+    {
+        CHECK(remove_small_components(m, 1.0) == 1);
+        CHECK(m.vertexCount() == 6 + 4);
+        CHECK(m.triangleCount() == 8 + 4);
+        CHECK(validate(m).ok());
+        CHECK(mesh_topology(m).components == 2);
+        // the kept vertices in their order: the octahedron's first
+        CHECK(m.points[0] == octahedron().points[0] + Vec3(10, 0, 0));
+        CHECK(m.vertexLevel == std::vector<int>{2, 2, 2, 2, 2, 2, 3, 3, 3, 3});
+    }
+    SECTION("under 100: every component but the largest (most triangles)")
+    {
+        CHECK(remove_small_components(m, 100.0) == 2);
+        CHECK(m.vertexCount() == 6);
+        CHECK(m.triangleCount() == 8);
+        CHECK(validate(m).ok());
+    }
+    SECTION("under 0.1: none")
+    {
+        CHECK(remove_small_components(m, 0.1) == 0);
+        CHECK(m.triangleCount() == 4 + 8 + 4);
+    }
+    SECTION("a single component is never removed")
+    {
+        Mesh one = tetrahedron();
+        CHECK(remove_small_components(one, 100.0) == 0);
+        CHECK(one.triangleCount() == 4);
+    }
+}
+
 TEST_CASE("inverted mesh has negative volume and translation does not change it", "[mesh]")
 {
     Mesh m = cube(1.0);

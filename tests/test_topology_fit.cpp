@@ -135,6 +135,43 @@ TEST_CASE("topology path: two spheres 2 voxels apart stay two", "[topology_fit]"
     for (double h : {0.005, 1.0, 3.7}) check_case(two_spheres(h, 2.0), h, h == 1.0, 0);
 }
 
+TEST_CASE("topology path: a sub-voxel speck of marching cubes is dropped before the base map", "[topology_fit]")
+{
+    // A sphere of radius 10 voxels and, 5.7 voxels off it, a ball of radius 0.3 voxels around a voxel
+    // centre: one sample inside, its neighbours outside, so marching cubes closes a speck under a voxel
+    // across around it (the corner sample a scan's noise or a thin feature leaves past the iso).
+    for (double h : {0.005, 1.0, 3.7}) {
+        const bool fog = h == 1.0;
+        TestShape shape;
+        shape.name = "sphere and speck";
+        const double r = 10.0 * h, c = 16.0 * h, tiny = 0.3 * h;
+        shape.sdf = [=](const Vec3& p) { return std::min(p.length() - r, (p - Vec3(c, 0, 0)).length() - tiny); };
+        shape.bounds = openvdb::BBoxd(Vec3(-r), Vec3(c + h, r, r));
+        const Volume vol = make_volume(fog ? make_fog_grid(shape, h) : make_level_set_grid(shape, h));
+        INFO("voxel " << h << (fog ? " (fog)" : " (level set)"));
+        REQUIRE(mc_topology(vol).components == 2); // the fixture makes its speck
+        ExtractOptions o;
+        o.path = FitPath::Topology;
+        const FitResult r1 = extract(vol, o);
+        CHECK(r1.stats.specksDropped == 1);
+        const MeshTopology topo = mesh_topology(r1.mesh);
+        CHECK(topo.components == 1);
+        CHECK(topo.euler == 2);
+        CHECK(validate(r1.mesh).ok());
+        CHECK(r1.stats.foldedEdgesAfterRepair == 0);
+        CHECK(r1.stats.error.maxVoxels <= 1.0);
+        // kept with the rule off: the speck is a component of the output
+        o.topologySpeckVoxels = 0.0;
+        const FitResult r0 = extract(vol, o);
+        CHECK(r0.stats.specksDropped == 0);
+        CHECK(mesh_topology(r0.mesh).components == 2);
+    }
+    ExtractOptions bad;
+    bad.topologySpeckVoxels = -1.0;
+    const Volume vol = make_volume(make_level_set_grid(sphere_shape(10.0), 1.0));
+    CHECK_THROWS_AS(extract(vol, bad), OptionError);
+}
+
 TEST_CASE("topology path: perforated thin-walled shell keeps its genus", "[topology_fit]")
 {
     for (double h : {0.005, 1.0, 3.7}) check_case(perforated_shell(h), h, h != 3.7, 60);

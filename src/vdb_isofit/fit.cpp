@@ -777,6 +777,13 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     st.secondsBaseMesh = seconds_since(t0);
     if (fine.triangles.empty()) throw NoSurfaceError("the iso-surface is empty at level 0 (try another --iso)");
     st.baseTrianglesRaw = fine.triangleCount();
+    st.specksDropped = remove_small_components(fine, o.topologySpeckVoxels * f0.voxelSize);
+    if (st.specksDropped > 0) {
+        std::ostringstream s;
+        s << "level 0: " << st.specksDropped << " sub-voxel speck(s) dropped (components under "
+          << o.topologySpeckVoxels << " voxels on every axis)";
+        say(fo, s.str());
+    }
 
     t0 = Clock::now();
     BaseMapOptions bo = o.baseMap;
@@ -888,6 +895,7 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (!(o.topologyTrianglesOfMC > 0.0)) throw OptionError("topology path triangle budget (multiple of MC) must be > 0");
     if (!(o.autoMaxErrorVoxels > 0.0)) throw OptionError("auto path error bound must be > 0 voxels");
     if (!(o.topologyStallFactor > 1.0)) throw OptionError("topology path stall factor must be > 1");
+    if (!(o.topologySpeckVoxels >= 0.0)) throw OptionError("topology path speck size must be >= 0 voxels");
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");

@@ -176,6 +176,7 @@ struct FitStats
     /// its target (the output is another path's)
     bool topologyStalled = false;
     size_t triangleBudget = 0;         ///< Auto's (and the topology path's) triangle budget; 0 = none
+    size_t specksDropped = 0;          ///< topology path: sub-voxel MC components dropped (topologySpeckVoxels)
     std::vector<double> voxelSize;     ///< per level, world units
     std::vector<size_t> activeVoxels;  ///< per level
     // base mesh
@@ -259,6 +260,12 @@ struct ExtractOptions
     /// ended 534-1436 vertices off S^0; every benchmark case whose topology output was taken, and the
     /// mesh-derived ones, reach the target in that sweep), > 1
     double topologyStallFactor = 2.0;
+    /// topology path: components of the level-0 marching-cubes surface whose bounding box is under this on
+    /// every axis are dropped before the base map (never the largest), voxels of level 0, >= 0 (0 = keep
+    /// all). Such a sub-voxel speck (a corner sample past the iso: 12 triangles within 0.06 voxels on a
+    /// level set of the armadillo, 6 on the MRI brain) keeps a base tetrahedron whose uniform steps fold
+    /// (the armadillo's 5 folded edges); far below the 0.1% of the area the issue-8 topology target ignores
+    double topologySpeckVoxels = 1.0;
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
     DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
     BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h

@@ -409,6 +409,58 @@ MeshTopology mesh_topology(const Mesh& mesh)
     return topo;
 }
 
+size_t remove_small_components(Mesh& mesh, double maxExtent)
+{
+    const MeshTopology topo = mesh_topology(mesh);
+    if (topo.components < 2) return 0;
+    const size_t nc = size_t(topo.components);
+    std::vector<size_t> tris(nc, 0);
+    std::vector<Vec3> lo(nc, Vec3(std::numeric_limits<double>::infinity())), hi(nc, Vec3(-std::numeric_limits<double>::infinity()));
+    for (size_t t = 0; t < mesh.triangles.size(); ++t) {
+        const size_t c = size_t(topo.componentOfTriangle[t]);
+        ++tris[c];
+        for (int v : mesh.triangles[t])
+            for (int d = 0; d < 3; ++d) {
+                lo[c][d] = std::min(lo[c][d], mesh.points[size_t(v)][d]);
+                hi[c][d] = std::max(hi[c][d], mesh.points[size_t(v)][d]);
+            }
+    }
+    const size_t largest = size_t(std::max_element(tris.begin(), tris.end()) - tris.begin());
+    std::vector<unsigned char> drop(nc, 0);
+    size_t dropped = 0;
+    for (size_t c = 0; c < nc; ++c) {
+        if (c == largest || tris[c] == 0) continue;
+        bool small = true;
+        for (int d = 0; d < 3; ++d) small = small && hi[c][d] - lo[c][d] < maxExtent;
+        drop[c] = small;
+        dropped += small;
+    }
+    if (dropped == 0) return 0;
+    std::vector<int> newIndex(mesh.points.size(), -1);
+    std::vector<Tri> kept;
+    kept.reserve(mesh.triangles.size());
+    for (size_t t = 0; t < mesh.triangles.size(); ++t)
+        if (!drop[size_t(topo.componentOfTriangle[t])]) {
+            kept.push_back(mesh.triangles[t]);
+            for (int v : mesh.triangles[t]) newIndex[size_t(v)] = 0;
+        }
+    int next = 0;
+    std::vector<Vec3> points;
+    std::vector<int> levels;
+    for (size_t v = 0; v < newIndex.size(); ++v) {
+        if (newIndex[v] < 0) continue;
+        newIndex[v] = next++;
+        points.push_back(mesh.points[v]);
+        if (!mesh.vertexLevel.empty()) levels.push_back(mesh.vertexLevel[v]);
+    }
+    for (Tri& t : kept)
+        for (int& v : t) v = newIndex[size_t(v)];
+    mesh.points = std::move(points);
+    mesh.triangles = std::move(kept);
+    if (!mesh.vertexLevel.empty()) mesh.vertexLevel = std::move(levels);
+    return dropped;
+}
+
 double enclosed_volume(const Mesh& mesh)
 {
     if (mesh.points.empty()) return 0.0;

@@ -99,6 +99,12 @@ struct MeshTopology
 };
 MeshTopology mesh_topology(const Mesh& mesh);
 
+/// Remove the connected components (mesh_topology()'s) whose bounding box is shorter than `maxExtent`
+/// (world units) on every axis, except the largest one (most triangles, the lowest index among equal
+/// ones), with their vertices; the kept vertices and triangles keep their order (indices compacted,
+/// vertexLevel too). Returns how many components were removed. Cost O(vertices + triangles log).
+size_t remove_small_components(Mesh& mesh, double maxExtent);
+
 /// Signed enclosed volume (positive for outward-wound closed meshes), world units cubed.
 double enclosed_volume(const Mesh& mesh);
 

@@ -145,6 +145,7 @@ std::string stats_json(const FitStats& st)
     j.u("off_surface_vertices", st.offSurfaceVertices);
     j.b("topology_stalled", st.topologyStalled);
     j.u("triangle_budget", st.triangleBudget);
+    j.u("specks_dropped", st.specksDropped);
     j.u("folded_edges_before_repair", st.foldedEdgesBeforeRepair);
     j.u("folded_edges_after_repair", st.foldedEdgesAfterRepair);
     j.u("fold_flips", st.foldFlips);
