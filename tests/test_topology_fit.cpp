@@ -675,3 +675,113 @@ TEST_CASE("topology path: Auto gives it up where its base map stalls", "[topolog
     const Volume vol = make_volume(make_fog_grid(sphere_shape(8.0), 1.0));
     CHECK_THROWS_AS(extract(vol, bad), OptionError);
 }
+
+TEST_CASE("Auto: paper fits that fail many projections at level 0 before the adaptive passes stop there", "[topology_fit][fit]")
+{
+    // Slotted blocks and two spheres 2 voxels apart, on their automatic pyramids and on two levels asked
+    // for (no retry on fewer levels), each also with the topology path given up (an unreachable base map
+    // target). At the default share their first fits at level 0 fail 0-3 projections: nothing stops, the
+    // output is the one without the stop bit for bit. With the stop at any failure: a stopped fit is never
+    // the output; where it would be the pick (topology path given up, no retry) the search runs again
+    // without the stop, and its output is the one without the stop.
+    int stopped = 0, again = 0;
+    struct Case
+    {
+        TestShape shape;
+        double h;
+        bool fog;
+    };
+    std::vector<Case> cases;
+    for (double h : {0.005, 1.0, 3.7}) {
+        cases.push_back({slotted_block(h), h, h != 1.0});
+        cases.push_back({two_spheres(h, 2.0), h, h == 1.0});
+    }
+    for (const Case& c : cases) {
+        const Volume vol = make_volume(c.fog ? make_fog_grid(c.shape, c.h) : make_level_set_grid(c.shape, c.h));
+        for (int variant = 0; variant < 3; ++variant) {
+            ExtractOptions byDefault, eager, without;
+            without.paperAbortFailureShare = 0.0;
+            eager.paperAbortFailureShare = 1e-12;
+            eager.paperAbortMinFailures = 0;
+            for (ExtractOptions* o : {&byDefault, &eager, &without}) {
+                if (variant >= 1) { // the topology path given up at once
+                    o->baseMap.targetTriangles = 4;
+                    o->topologyStallFactor = 1.0001;
+                }
+                if (variant == 2) o->pyramid.levels = 2; // levels asked for: no retry
+            }
+            const FitResult d = extract(vol, byDefault), e = extract(vol, eager), b = extract(vol, without);
+            INFO(c.shape.name << ", voxel " << c.h << ", variant " << variant << ": eager stop " << e.stats.path
+                              << " (" << e.stats.pathReason << "); without " << b.stats.path << " ("
+                              << b.stats.pathReason << ")");
+            CHECK(d.mesh.points == b.mesh.points);
+            CHECK(d.mesh.triangles == b.mesh.triangles);
+            CHECK(d.stats.pathReason.find("stopped there") == std::string::npos);
+            CHECK_FALSE(e.stats.aborted);
+            CHECK(validate(e.mesh, ValidateOptions{0.0, 180.0, false}).ok());
+            const bool found = e.stats.pathReason.find("found again with every paper fit finished") != std::string::npos;
+            if (found) {
+                CHECK(e.mesh.points == b.mesh.points);
+                CHECK(e.mesh.triangles == b.mesh.triangles);
+            }
+            stopped += e.stats.pathReason.find("stopped there") != std::string::npos || found;
+            again += found;
+            CHECK(b.stats.pathReason.find("stopped there") == std::string::npos);
+        }
+    }
+    CHECK(stopped >= 1);
+    CHECK(again >= 1);
+    ExtractOptions bad;
+    bad.paperAbortFailureShare = 1.5;
+    CHECK_THROWS_AS(extract(make_volume(make_level_set_grid(sphere_shape(10.0), 1.0)), bad), OptionError);
+}
+
+TEST_CASE("fit: abortLevel0FailureShare stops at level 0 before the adaptive passes where projections failed", "[fit]")
+{
+    // the gap the slotted block's coarse levels fill: its level-0 fit before the adaptive passes (after the
+    // uniform step a two-level pyramid adds, FitOptions::minUniformSteps) fails 1-3 projections
+    int stops = 0;
+    for (double h : {0.005, 1.0, 3.7}) {
+        const Volume vol = make_volume(make_level_set_grid(slotted_block(h), h));
+        ExtractOptions o;
+        o.path = FitPath::Paper;
+        const FitResult full = extract(vol, o);
+        REQUIRE(full.stats.levels > 1);
+        // the level loop's last entry: the first level-0 entry that is not a uniform step
+        size_t firstAtZero = 0, verticesAtZero = 0, index = 0;
+        for (; index < full.stats.perLevel.size(); ++index) {
+            const LevelStats& ls = full.stats.perLevel[index];
+            if (ls.level == 0 && !ls.uniform) {
+                firstAtZero = ls.projectionFailures;
+                verticesAtZero = ls.verticesOut;
+                break;
+            }
+        }
+        REQUIRE(index < full.stats.perLevel.size());
+        for (size_t minFailures : {size_t(0), firstAtZero}) {
+            o.fit.abortLevel0FailureShare = 1e-12;
+            o.fit.abortLevel0MinFailures = minFailures;
+            const FitResult r = extract(vol, o);
+            INFO("voxel " << h << ", " << firstAtZero << " of " << verticesAtZero << " failed at level 0 before the adaptive passes, at least "
+                          << minFailures << ": " << r.stats.stopReason);
+            CHECK(r.stats.aborted == (firstAtZero > minFailures));
+            if (r.stats.aborted) {
+                ++stops;
+                CHECK(r.stats.projectionFailures == firstAtZero);
+                CHECK(r.stats.perLevel.back().level == 0);
+                CHECK(r.stats.perLevel.size() == index + 1); // no adaptive round after it
+                CHECK(r.stats.error.maxVoxels == o.distance.bandVoxels);
+            } else {
+                CHECK(r.mesh.points == full.mesh.points);
+            }
+        }
+        // a share no failure count exceeds
+        o.fit.abortLevel0FailureShare = 1.0;
+        o.fit.abortLevel0MinFailures = 0;
+        CHECK_FALSE(extract(vol, o).stats.aborted);
+    }
+    CHECK(stops >= 1);
+    ExtractOptions bad;
+    bad.fit.abortLevel0FailureShare = -0.1;
+    CHECK_THROWS_AS(extract(make_volume(make_level_set_grid(sphere_shape(10.0), 1.0)), bad), OptionError);
+}

@@ -197,6 +197,9 @@ void check_options(const FitOptions& o)
     if (o.epsilon == 0.0 && !(o.epsilonVoxels > 0.0))
         throw OptionError("epsilon in voxels must be > 0, got " + std::to_string(o.epsilonVoxels));
     if (!(o.coarseEpsilonScale > 0.0)) throw OptionError("coarse epsilon scale must be > 0");
+    if (!(o.abortLevel0FailureShare >= 0.0 && o.abortLevel0FailureShare <= 1.0))
+        throw OptionError("the level-0 failure share that stops a fit must be in [0, 1], got " +
+                          std::to_string(o.abortLevel0FailureShare));
     if (o.minUniformSteps < 0) throw OptionError("minimum uniform steps must be >= 0");
     if (o.roundsPerLevel < 0 || o.adaptiveRounds < 0 || o.roundsAfterRefine < 0)
         throw OptionError("fit round counts must be >= 0");
@@ -331,6 +334,16 @@ void fit_hierarchy(Hierarchy& h, const std::vector<LevelField>& levels, const Fi
         ls.seconds = seconds_since(t0);
         say(o, level_line(ls, L, h, uniform ? "fitted, uniform step" : "fitted, adaptive step"));
         stats.perLevel.push_back(ls);
+        // (Auto's stop, ExtractOptions::paperAbortFailureShare: such fits never ended on S^0)
+        if (l == 0 && L > 0 && o.abortLevel0FailureShare > 0.0 && ls.projectionFailures > o.abortLevel0MinFailures &&
+            double(ls.projectionFailures) > o.abortLevel0FailureShare * double(ls.verticesOut)) {
+            stats.aborted = true;
+            stats.projectionFailures = ls.projectionFailures;
+            stats.stopReason = "stopped at level 0 before the adaptive passes: " + std::to_string(ls.projectionFailures) +
+                               " failed projection(s)";
+            say(o, "level 0: " + stats.stopReason + " (abortLevel0FailureShare)");
+            return;
+        }
     }
 
     // Adaptive rounds at level 0 until nothing exceeds epsilon (or a limit).
@@ -743,6 +756,15 @@ FitResult extract_paper(const Volume& volume, const Pyramid& pyr, const std::vec
     }
     st.secondsFit = seconds_since(t0);
 
+    if (st.aborted) {
+        // Not an output (Auto weighs it as a miss at the distance band, and finishes it when it must pick
+        // it): not measured.
+        st.error.maxVoxels = st.error.vertexMaxVoxels = o.distance.bandVoxels;
+        st.error.areaShareAboveBound = 1.0;
+        res.mesh = h.mesh();
+        finish_result(volume, res, tStart);
+        return res;
+    }
     measure_output(h, fields[0], st.epsilonWorld, st, o.autoMaxErrorVoxels, &crossings0);
     res.mesh = h.mesh();
     // The fold repair's flips (unrefined one-level fits only) changed the base with the output: the base
@@ -896,6 +918,9 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (!(o.autoMaxErrorVoxels > 0.0)) throw OptionError("auto path error bound must be > 0 voxels");
     if (!(o.topologyStallFactor > 1.0)) throw OptionError("topology path stall factor must be > 1");
     if (!(o.topologySpeckVoxels >= 0.0)) throw OptionError("topology path speck size must be >= 0 voxels");
+    if (!(o.paperAbortFailureShare >= 0.0 && o.paperAbortFailureShare <= 1.0))
+        throw OptionError("the failure share that stops Auto's paper fits must be in [0, 1], got " +
+                          std::to_string(o.paperAbortFailureShare));
     if (!volume.phi) throw InternalError("extract: volume has no phi grid (a bug)");
     if (fields.empty() || fields.size() != pyr.levels.size())
         throw InternalError("extract: distance fields do not match the pyramid (a bug)");
@@ -975,7 +1000,15 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             return r;
         }
     }
-    FitResult paper = extract_paper(volume, pyr, fields, o, tStart, crossings0, outward0);
+    // Auto's paper fits on two or more levels stop where their level-0 fit before the adaptive passes fails many projections
+    // (ExtractOptions::paperAbortFailureShare): such a fit is weighed as a miss at the band, and finished
+    // (the whole search again without the stop) only if it would be the pick.
+    ExtractOptions oPaper = o;
+    if (o.path == FitPath::Auto && o.paperAbortFailureShare > 0.0) {
+        oPaper.fit.abortLevel0FailureShare = o.paperAbortFailureShare;
+        oPaper.fit.abortLevel0MinFailures = o.paperAbortMinFailures;
+    }
+    FitResult paper = extract_paper(volume, pyr, fields, oPaper, tStart, crossings0, outward0);
     if (o.path == FitPath::Paper) {
         paper.stats.pathReason = "asked for";
         return paper;
@@ -1023,9 +1056,13 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     }
     std::ostringstream why;
     if (topoFit) first_text(why);
-    why << "the paper path misses S^0: max error " << std::fixed << std::setprecision(2) << paperMiss << " voxels"
-        << (paperMiss > bound ? " > " : " <= ") << bound << ", " << paper.stats.projectionFailures
-        << " failed projection(s)";
+    if (paper.stats.aborted)
+        why << "the paper path misses S^0: " << paper.stats.projectionFailures
+            << " failed projection(s) at level 0 before its adaptive passes (stopped there)";
+    else
+        why << "the paper path misses S^0: max error " << std::fixed << std::setprecision(2) << paperMiss << " voxels"
+            << (paperMiss > bound ? " > " : " <= ") << bound << ", " << paper.stats.projectionFailures
+            << " failed projection(s)";
     if (pyr.stats.refusedByGuard > 0)
         why << ", the topology guard refused " << pyr.stats.refusedByGuard
             << " level(s) (max dilation changes the surface's topology)";
@@ -1070,11 +1107,11 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
                                                         " missed S^0");
         const std::vector<LevelField> fewerFields(fields.begin(), fields.begin() + L);
         say(o.fit, "path: paper on " + std::to_string(L) + " level(s) tried (" + why.str() + ")");
-        fewerFit = extract_paper(volume, fewer, fewerFields, o, tStart, crossings0, outward0);
+        fewerFit = extract_paper(volume, fewer, fewerFields, oPaper, tStart, crossings0, outward0);
     };
     auto retry_for = [&](const FitStats& s) {
         return pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(s) &&
-               (!saturated(s) || s.foldedEdgesAfterRepair > 0);
+               (s.aborted || !saturated(s) || s.foldedEdgesAfterRepair > 0);
     };
     if (retry_for(paper.stats)) {
         run_fewer();
@@ -1122,8 +1159,12 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         if (!fewerFit) run_fewer();  // the paper path saturated at the band, the topology path did not
         FitResult& r = *fewerFit;
         const double miss = auto_miss_voxels(r.stats);
-        why << "; the paper path on " << L << " level(s): " << std::setprecision(2) << miss << " voxels, "
-            << r.stats.foldedEdgesAfterRepair << " folded edge(s), " << r.stats.triangles << " triangles";
+        if (r.stats.aborted)
+            why << "; the paper path on " << L << " level(s): " << r.stats.projectionFailures
+                << " failed projection(s) at level 0 before its adaptive passes (stopped there)";
+        else
+            why << "; the paper path on " << L << " level(s): " << std::setprecision(2) << miss << " voxels, "
+                << r.stats.foldedEdgesAfterRepair << " folded edge(s), " << r.stats.triangles << " triangles";
         // Taken when it folds less and stays within the bound (or the pick's miss), or folds no more
         // and is better.
         const size_t folds = r.stats.foldedEdgesAfterRepair, pickFolds = pick.stats.foldedEdgesAfterRepair;
@@ -1132,6 +1173,20 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             why << ": taken";
             pick = std::move(r);
         }
+    }
+    if (pick.stats.aborted) {
+        // Every other output was worse than a miss at the band (or none ran): the search again with every
+        // paper fit finished, so the pick is the one it would have been without the stop.
+        say(o.fit, "path: a paper fit stopped early would be the pick (" + why.str() + "): searching again with every fit finished");
+        ExtractOptions full = o;
+        full.paperAbortFailureShare = 0.0;
+        full.fit.abortLevel0FailureShare = 0.0;
+        const double spent = seconds_since(tStart);
+        FitResult r = extract(volume, pyr, fields, full);
+        r.stats.secondsTotal += spent;
+        r.stats.pathReason += "; found again with every paper fit finished (" + std::to_string(spent).substr(0, 5) +
+                              " s spent on the fits stopped early)";
+        return r;
     }
     stamp(pick, why.str(), paperMiss, topoMiss);
     return pick;

@@ -112,6 +112,12 @@ struct FitOptions
     /// issue-8 bound) rather than the base improvement's 0.5: with 0.5, 416k relaxation moves of the brain
     /// were undone and the output still missed by 1.86. Single-level runs only (see fit.cpp).
     double coverageBoundVoxels = 1.0;
+    /// > 0: the fit stops at level 0, before its adaptive passes, on a pyramid of two or more levels when more
+    /// than this share of its vertices, and more than abortLevel0MinFailures, failed to project there
+    /// (FitStats::aborted; the result is not an output); a share in [0, 1], 0 = always finish. Auto's paper
+    /// fits set both (ExtractOptions::paperAbortFailureShare).
+    double abortLevel0FailureShare = 0.0;
+    size_t abortLevel0MinFailures = 16; ///< see abortLevel0FailureShare, vertices, >= 0
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
     std::function<void(const std::string&)> progress;
 };
@@ -191,6 +197,9 @@ struct FitStats
     std::vector<LevelStats> perLevel;  ///< in processing order (L-1 .. 0, then adaptive rounds at 0)
     int adaptiveRoundsDone = 0;
     std::string stopReason;            ///< why the adaptive rounds stopped
+    /// the fit stopped at level 0 before its adaptive passes (FitOptions::abortLevel0FailureShare): the mesh is that
+    /// fit's, projectionFailures its failed projections, the error fields the distance band (a miss)
+    bool aborted = false;
     size_t projectionFailures = 0;     ///< vertices whose final projection onto S^0 failed
     size_t foldedEdgesBeforeRepair = 0; ///< edges folded beyond FitOptions::unfold's angle after the final
                                         ///< projection, before the fold repair (unfold.h)
@@ -266,6 +275,17 @@ struct ExtractOptions
     /// level set of the armadillo, 6 on the MRI brain) keeps a base tetrahedron whose uniform steps fold
     /// (the armadillo's 5 folded edges); far below the 0.1% of the area the issue-8 topology target ignores
     double topologySpeckVoxels = 1.0;
+    /// Auto on a pyramid of two or more levels: the paper path's fits stop at level 0 before their adaptive passes
+    /// where more than this share of its vertices (and more than paperAbortMinFailures) failed to project
+    /// (FitOptions::abortLevel0FailureShare), and count as missing S^0 at the distance band; where such a
+    /// fit would be the pick, the search runs again with every fit finished. [0, 1], 0 = off. Measured:
+    /// the benchmark's fits with 73-244 failures there (0.20-0.58% of the vertices: bunny, armadillo, hand)
+    /// ended with 1230-4671, the others with 1-34 failures there (0.003-0.1%) with 1-773, and a slotted
+    /// test block's with 1-3 failures there with none; the soak's 335 multi-level fits had at most 2. Those
+    /// fits' adaptive rounds and final projection were a quarter of a topology case's time (hand level set:
+    /// 2.2 of 8.4 s).
+    double paperAbortFailureShare = 0.001;
+    size_t paperAbortMinFailures = 16; ///< ... and more than this many vertices (>= 0)
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
     DistanceOptions distance;     ///< how d^l is computed (distance.h; default: local, on demand)
     BaseMeshOptions baseMesh;     ///< marching cubes on the coarsest level, see base_mesh.h
