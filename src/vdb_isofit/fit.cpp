@@ -1000,9 +1000,9 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
             return r;
         }
     }
-    // Auto's paper fits on two or more levels stop where their level-0 fit before the adaptive passes fails many projections
-    // (ExtractOptions::paperAbortFailureShare): such a fit is weighed as a miss at the band, and finished
-    // (the whole search again without the stop) only if it would be the pick.
+    // Auto's paper fits on two or more levels stop where their level-0 fit before the adaptive passes fails
+    // many projections (ExtractOptions::paperAbortFailureShare): such a fit is weighed as a miss at the
+    // band, and finished (the whole search again without the stop) only if it would be the pick.
     ExtractOptions oPaper = o;
     if (o.path == FitPath::Auto && o.paperAbortFailureShare > 0.0) {
         oPaper.fit.abortLevel0FailureShare = o.paperAbortFailureShare;
@@ -1177,7 +1177,8 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     if (pick.stats.aborted) {
         // Every other output was worse than a miss at the band (or none ran): the search again with every
         // paper fit finished, so the pick is the one it would have been without the stop.
-        say(o.fit, "path: a paper fit stopped early would be the pick (" + why.str() + "): searching again with every fit finished");
+        say(o.fit, "path: a paper fit stopped early would be the pick (" + why.str() +
+                       "): searching again with every fit finished");
         ExtractOptions full = o;
         full.paperAbortFailureShare = 0.0;
         full.fit.abortLevel0FailureShare = 0.0;

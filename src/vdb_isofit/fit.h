@@ -112,10 +112,10 @@ struct FitOptions
     /// issue-8 bound) rather than the base improvement's 0.5: with 0.5, 416k relaxation moves of the brain
     /// were undone and the output still missed by 1.86. Single-level runs only (see fit.cpp).
     double coverageBoundVoxels = 1.0;
-    /// > 0: the fit stops at level 0, before its adaptive passes, on a pyramid of two or more levels when more
-    /// than this share of its vertices, and more than abortLevel0MinFailures, failed to project there
-    /// (FitStats::aborted; the result is not an output); a share in [0, 1], 0 = always finish. Auto's paper
-    /// fits set both (ExtractOptions::paperAbortFailureShare).
+    /// > 0: on a pyramid of two or more levels the fit stops at level 0, before its adaptive passes, when
+    /// more than this share of its vertices, and more than abortLevel0MinFailures, failed to project there
+    /// (FitStats::aborted; the result is not an output); a share in [0, 1], 0 = always finish. Auto's
+    /// paper fits set both (ExtractOptions::paperAbortFailureShare).
     double abortLevel0FailureShare = 0.0;
     size_t abortLevel0MinFailures = 16; ///< see abortLevel0FailureShare, vertices, >= 0
     /// Progress lines ("level 2 of 3: ...") for the CLI; null = silent. Called from the calling thread.
@@ -197,8 +197,8 @@ struct FitStats
     std::vector<LevelStats> perLevel;  ///< in processing order (L-1 .. 0, then adaptive rounds at 0)
     int adaptiveRoundsDone = 0;
     std::string stopReason;            ///< why the adaptive rounds stopped
-    /// the fit stopped at level 0 before its adaptive passes (FitOptions::abortLevel0FailureShare): the mesh is that
-    /// fit's, projectionFailures its failed projections, the error fields the distance band (a miss)
+    /// the fit stopped at level 0 before its adaptive passes (FitOptions::abortLevel0FailureShare): the
+    /// mesh is that fit's, projectionFailures its failed projections, the error fields the distance band
     bool aborted = false;
     size_t projectionFailures = 0;     ///< vertices whose final projection onto S^0 failed
     size_t foldedEdgesBeforeRepair = 0; ///< edges folded beyond FitOptions::unfold's angle after the final
@@ -272,11 +272,12 @@ struct ExtractOptions
     /// topology path: components of the level-0 marching-cubes surface whose bounding box is under this on
     /// every axis are dropped before the base map (never the largest), voxels of level 0, >= 0 (0 = keep
     /// all). Such a sub-voxel speck (a corner sample past the iso: 12 triangles within 0.06 voxels on a
-    /// level set of the armadillo, 6 on the MRI brain) keeps a base tetrahedron whose uniform steps fold
-    /// (the armadillo's 5 folded edges); far below the 0.1% of the area the issue-8 topology target ignores
+    /// level set of the armadillo; 46 of the MRI brain's 103 components) keeps a base tetrahedron whose
+    /// uniform steps fold (the armadillo's 5 folded edges); far below the 0.1% of the area the issue-8
+    /// topology target ignores
     double topologySpeckVoxels = 1.0;
-    /// Auto on a pyramid of two or more levels: the paper path's fits stop at level 0 before their adaptive passes
-    /// where more than this share of its vertices (and more than paperAbortMinFailures) failed to project
+    /// Auto on a pyramid of two or more levels: the paper path's fits stop at level 0 before their adaptive
+    /// passes where more than this share of its vertices (and more than paperAbortMinFailures) failed to project
     /// (FitOptions::abortLevel0FailureShare), and count as missing S^0 at the distance band; where such a
     /// fit would be the pick, the search runs again with every fit finished. [0, 1], 0 = off. Measured:
     /// the benchmark's fits with 73-244 failures there (0.20-0.58% of the vertices: bunny, armadillo, hand)
