@@ -680,10 +680,10 @@ TEST_CASE("Auto: paper fits that fail many projections at level 0 before the ada
 {
     // Slotted blocks and two spheres 2 voxels apart, on their automatic pyramids and on two levels asked
     // for (no retry on fewer levels), each also with the topology path given up (an unreachable base map
-    // target). At the default share their first fits at level 0 fail 0-3 projections: nothing stops, the
-    // output is the one without the stop bit for bit. With the stop at any failure: a stopped fit is never
-    // the output; where it would be the pick (topology path given up, no retry) the search runs again
-    // without the stop, and its output is the one without the stop.
+    // target). At the default share their level-0 fits before the adaptive passes fail 0-3 projections:
+    // nothing stops, the output is the one without the stop bit for bit. With the stop at any failure: a
+    // stopped fit is never the output; where it would be the pick (topology path given up, no retry) the
+    // search runs again without the stop, and its output is the one without the stop.
     int stopped = 0, again = 0;
     struct Case
     {
