@@ -283,8 +283,8 @@ struct ExtractOptions
     /// the benchmark's fits with 73-244 failures there (0.20-0.58% of the vertices: bunny, armadillo, hand)
     /// ended with 1230-4671, the others with 1-34 failures there (0.003-0.1%) with 1-773, and a slotted
     /// test block's with 1-3 failures there with none; the soak's 335 multi-level fits had at most 2. Those
-    /// fits' adaptive rounds and final projection were a quarter of a topology case's time (hand level set:
-    /// 2.2 of 8.4 s).
+    /// fits' adaptive rounds, final projection and measure were a third of a topology case's time (hand
+    /// level set: 1.7 s of the first attempt and 1.0 s of its retry, of 8.4 s).
     double paperAbortFailureShare = 0.001;
     size_t paperAbortMinFailures = 16; ///< ... and more than this many vertices (>= 0)
     PyramidOptions pyramid;       ///< level count (automatic by default), see pyramid.h
