@@ -19,8 +19,10 @@
 #include <zlib.h>
 
 #include <cstring>
+#include <sys/stat.h>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 
 using namespace vdb_isofit;
 using vdb_isofit::test::temp_path;
@@ -75,9 +77,35 @@ std::string error_of(const std::string& path)
     return "";
 }
 
+/// One file of a table test: its name, its bytes, and what reading it gives ("" = it reads; else a part
+/// of the InputError's message).
+struct FileCase { std::string name, text, expect; };
+
+/// Writes each case to its own file and reads it: a case that reads must have `dims` and `maxValue` (and
+/// pass `more`), any other must end in an InputError holding its text.
+void check_files(const std::vector<FileCase>& cases, const std::array<int64_t, 3>& dims, double maxValue,
+                 const std::function<void(const ScanVolume&)>& more = {})
+{
+    for (const auto& c : cases) {
+        INFO(c.name);
+        const std::string path = temp_path(c.name);
+        std::ofstream(path, std::ios::binary) << c.text;
+        if (c.expect.empty()) {
+            const ScanVolume vol = read_scan(path);
+            CHECK(vol.info.dims == dims);
+            CHECK(vol.info.maxValue == maxValue);
+            if (more) more(vol);
+        } else {
+            const std::string msg = error_of(path);
+            CAPTURE(msg);
+            CHECK(msg.find(c.expect) != std::string::npos);
+        }
+    }
+}
+
 } // namespace
 
-TEST_CASE("ITK layouts: attached and detached, raw and compressed, read; cut short, refused before ITK reads",
+TEST_CASE("ITK layouts: attached and detached, raw and compressed, read, and cut short, refused before ITK reads",
           "[scan_bounds]")
 {
     struct Case { std::string name; bool nrrd, compress; std::string data; };
@@ -119,9 +147,9 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
         {"ascii.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 100 100 100\nencoding: ascii\n\n1 2 3\n",
          "characters"},
         {"zero.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 512 512 512\nendian: little\nencoding: raw\ndata file: /dev/zero\n",
-         "holds only 0 bytes"},
+         "names the data file '/dev/zero', which is not a regular file"},
         {"list.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 512 512 512\nendian: little\nencoding: raw\ndata file: LIST 3\n/dev/zero\n",
-         "announces"},
+         "names the data file '/dev/zero', which is not a regular file"},
         {"bzip2.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nendian: little\nencoding: bzip2\n\nxx",
          "bzip2-encoded"},
         {"huge.mha", "ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 1000\nElementType = MET_FLOAT\nElementDataFile = LOCAL\nxx",
@@ -131,7 +159,7 @@ TEST_CASE("hostile ITK headers: sizes beyond the file are refused in a moment, w
         {"compressed_size.mha", "ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_FLOAT\nCompressedData = True\nCompressedDataSize = 100000000000\nElementDataFile = LOCAL\nxx",
          "announces 100000000000 bytes of compressed data but holds 2"},
         {"detached.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 512 512 512\nElementType = MET_FLOAT\nElementDataFile = /dev/zero\n",
-         "holds only 0 bytes"},
+         "names the data file '/dev/zero', which is not a regular file"},
         // Slice lists and printf patterns: refused (MetaIO passes the pattern to sprintf as the format).
         {"pattern.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_SHORT\nElementDataFile = s%s%n%03d.raw 1 3 1\n",
          "names its data as a pattern of slice files ('ElementDataFile = s%s%n%03d.raw 1 3 1')"},
@@ -178,6 +206,94 @@ std::string gzip(const std::string& bytes)
 
 } // namespace
 
+TEST_CASE("NRRD lists and patterns of data files: read file by file, hostile patterns refused before ITK reads",
+          "[scan_bounds]")
+{
+    // 4 x 4 x 3 uchar, one 16-byte slice per file, 20 voxels at 200: the same voxels through every layout.
+    std::string voxels(48, '\0');
+    for (int i = 10; i < 30; ++i) voxels[size_t(i)] = char(200);
+    for (int k = 0; k < 3; ++k) {
+        std::ofstream(temp_path("s0" + std::to_string(k + 1) + ".raw"), std::ios::binary) << voxels.substr(size_t(16 * k), 16);
+        std::ofstream(temp_path("t" + std::to_string(11 - 2 * k) + "%.raw"), std::ios::binary) << voxels.substr(size_t(16 * k), 16);
+    }
+    const std::string head = "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 3\nencoding: raw\n";
+    const std::string one = temp_path("one.nrrd");
+    std::ofstream(one, std::ios::binary) << head << "\n" << voxels;
+    const ScanVolume ref = read_scan(one);
+    REQUIRE(ref.grid->activeVoxelCount() == 20);
+    const std::vector<FileCase> cases = {
+        {"pattern.nhdr", head + "data file: s%02d.raw 1 3 1\n", ""},
+        {"pattern_down.nhdr", head + "data file: t%d%%.raw 11 7 -2\n", ""}, // "%%": a '%' in the names
+        {"list.nhdr", head + "data file: LIST\ns01.raw\ns02.raw\ns03.raw\n", ""},
+        {"list_crlf.nhdr", head + "data file: LIST\r\ns01.raw\r\ns02.raw\r\ns03.raw\r\n", ""},
+        // ITK 5.2's teem hands the name to sprintf as the format, into a buffer of its length + 10 (nrrd
+        // fuzz target; in the Release CLI these aborted: "%n in writable segment", "malloc(): corrupted top
+        // size", or crashed reading stray pointers for %s).
+        {"percent_n.nhdr", head + "data file: a%d%n 1 3 1\n", "whose name holds a '%' other than one %d"},
+        {"wide.nhdr", head + "data file: a%9999d 1 3 1\n", "whose name holds a '%' other than one %d"},
+        {"percent_s.nhdr", head + "data file: a%d%s%s%s 1 3 1\n", "whose name holds a '%' other than one %d"},
+        {"trailing_percent.nhdr", head + "data file: a%d% 1 3 1\n", "whose name holds a '%' other than one %d"},
+        {"width_99.nhdr", head + "data file: s%99d.raw 1 3 1\n", "gets a longer name than ITK's reader holds"},
+        // teem counts the files in an int loop that never ends (ITK's header read hung).
+        {"int_max.nhdr", head + "data file: s%d.raw 0 2147483647 1\n", "without three whole numbers from -10^9 to 10^9"},
+        {"many.nhdr", head + "data file: s%d.raw 0 999999999 1\n", "which names 1000000000 files (100000 at most)"},
+        {"step_0.nhdr", head + "data file: s%d.raw 1 3 0\n", "whose step does not lead from the first number to the last"},
+        {"backwards.nhdr", head + "data file: s%d.raw 3 1 1\n", "whose step does not lead from the first number to the last"},
+        {"missing.nhdr", head + "data file: s%02d.raw 1 4 1\n", "s04.raw', which does not exist or cannot be opened"},
+        {"list_gap.nhdr", head + "data file: LIST\ns01.raw\n\ns02.raw\n", "with an empty line among the names"},
+        {"list_dev.nhdr", head + "data file: LIST\ns01.raw\n/dev/zero\ns03.raw\n", "'/dev/zero', which is not a regular file"},
+        {"list_folder.nhdr", head + "data file: LIST\ns01.raw\n.\ns03.raw\n", "/.', which is a folder"},
+        // teem quotes a listed name it cannot open into its 1 KB message buffer.
+        {"list_long_name.nhdr", head + "data file: LIST\ns01.raw\n" + std::string(600, 'n') + "\ns03.raw\n",
+         "with a name of 600 bytes (512 at most)"},
+    };
+    check_files(cases, {{4, 4, 3}}, 200.0, [&](const ScanVolume& vol) {
+        // the voxels of the single file, one by one
+        CHECK(vol.grid->activeVoxelCount() == 20);
+        CHECK(vol.grid->transform() == ref.grid->transform());
+        auto a = vol.grid->getConstAccessor();
+        auto r = ref.grid->getConstAccessor();
+        int differ = 0;
+        for (int k = -2; k < 6; ++k)
+            for (int j = -6; j < 8; ++j)
+                for (int i = -6; i < 8; ++i) differ += a.getValue({i, j, k}) != r.getValue({i, j, k});
+        CHECK(differ == 0);
+    });
+    // A pipe as the data file: refused without opening it (teem's open would wait for a writer).
+    const std::string fifo = temp_path("slices.fifo");
+    REQUIRE(mkfifo(fifo.c_str(), 0600) == 0);
+    const std::string path = temp_path("fifo.nhdr");
+    std::ofstream(path, std::ios::binary) << head << "data file: slices.fifo\n";
+    CHECK(error_of(path).find("slices.fifo', which is not a regular file") != std::string::npos);
+}
+
+TEST_CASE("NRRD header lines: fields over 512 bytes refused before teem quotes them, long comments and "
+          "key/value pairs read, a name's format the only one tried", "[scan_bounds]")
+{
+    const std::string voxels(48, char(9));
+    auto nrrd = [&](const std::string& extra) {
+        return "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 3\n" + extra + "encoding: raw\n\n" + voxels;
+    };
+    const std::vector<FileCase> cases = {
+        {"comment.nrrd", nrrd("# " + std::string(3000, 'c') + "\n"), ""},
+        {"keyvalue.nrrd", nrrd("note:=" + std::string(3000, 'v') + "\n"), ""},
+        {"comment_nul.nrrd", nrrd("# c" + std::string(1, '\0') + std::string(2000, 'c') + "\n"),
+         "has a NRRD header line of 2004 bytes (line 5: '# c\\x00"},
+        {"field_512.nrrd", nrrd("content: " + std::string(512 - 9, 'x') + "\n"), ""},
+        {"field_513.nrrd", nrrd("content: " + std::string(513 - 9, 'x') + "\n"),
+         "has a NRRD header line of 513 bytes (line 5: 'content: xxxxxxxxxxxxxxx...'); fields longer than 512"},
+        {"junk_line.nrrd", nrrd(std::string(2000, 'I') + "\n"), "has a NRRD header line of 2000 bytes (line 5"},
+        // A NUL does not end the line teem quotes (nrrd fuzz target): the whole line counts.
+        {"nul.nrrd", nrrd("content: x" + std::string(1, '\0') + std::string(2000, 'y') + "\n"),
+         "has a NRRD header line of 2011 bytes (line 5: 'content: x\\x00yyyyyyyyyyyyy...')"},
+        {"meta.mha", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + voxels, ""},
+        {"meta_named_nrrd.nrrd", "ObjectType = Image\nNDims = 3\nDimSize = 4 4 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + voxels,
+         "is named as a NRRD file but its content does not start as one does"},
+        {"nrrd_named_mha.mha", nrrd(""), "is named as a MetaImage file but its content does not start as one does"},
+    };
+    check_files(cases, {{4, 4, 3}}, 9.0);
+}
+
 TEST_CASE("NRRD line and byte skips: honoured where teem reads the data, refused where they cannot hold",
           "[scan_bounds]")
 {
@@ -189,8 +305,7 @@ TEST_CASE("NRRD line and byte skips: honoured where teem reads the data, refused
         return "NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nendian: little\nencoding: " + encoding + "\n" +
                extra + "\n";
     };
-    struct Case { std::string name, bytes, expect; };
-    const std::vector<Case> cases = {
+    const std::vector<FileCase> cases = {
         {"skip_raw.nrrd", header("raw", "line skip: 2\nbyte skip: 4\n") + "junk line\nmore\nABCD" + voxels, ""},
         {"skip_gzip.nrrd", header("gzip", "line skip: 1\nbyte skip: 8\n") + "skip me\n" + gzip("12345678" + voxels), ""},
         {"skip_end.nrrd", header("raw", "byte skip: -1\n") + "some bytes before the data" + voxels, ""},
@@ -200,20 +315,7 @@ TEST_CASE("NRRD line and byte skips: honoured where teem reads the data, refused
         // teem takes -2 as 4294967294 and refuses the file while ITK reads its header, before this check
         {"skip_negative.nrrd", header("raw", "line skip: -2\n") + voxels, "skipping line 2 of 4294967294"},
     };
-    for (const auto& c : cases) {
-        INFO(c.name);
-        const std::string path = temp_path(c.name);
-        std::ofstream(path, std::ios::binary) << c.bytes;
-        if (c.expect.empty()) {
-            const ScanVolume vol = read_scan(path);
-            CHECK(vol.info.dims == std::array<int64_t, 3>{{5, 4, 3}});
-            CHECK(vol.info.maxValue == 100.0);
-        } else {
-            const std::string msg = error_of(path);
-            CAPTURE(msg);
-            CHECK(msg.find(c.expect) != std::string::npos);
-        }
-    }
+    check_files(cases, {{5, 4, 3}}, 100.0);
 }
 
 TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims, a NUL in a data file name: "
@@ -258,6 +360,20 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         {"mha_data_file_leading_cr_metaio_leak.mha", "/\\x0dLOCAL', which does not exist or cannot be opened"},
         // A Name of 300 characters: MetaIO strcpy's it into a char[255] (glibc aborted the process).
         {"mha_name_value_300_chars_metaio_strcpy_overflow.mha", "whose value is 300 characters long"},
+        // A value of 503 bytes (NULs in it), after which the split here stopped and MetaIO did not: it read
+        // "ElementDataFile = LOCAN", failed to open it and leaked its ifstream (local mha fuzz run, seed 22,
+        // after 583,142 executions).
+        {"mha_value_503_bytes_then_missing_data_file_metaio_leak.mha", "whose value runs past MetaIO's 499 characters"},
+        // A 1161-byte line that is no field: teem quoted it in an error message formatted with vsprintf into
+        // a 1 KB stack buffer ("*** stack smashing detected ***" under the fuzzer, glibc's "buffer overflow
+        // detected" in Release; local nrrd fuzz run, seed 3, after 522,404 executions).
+        {"nrrd_field_line_1161_bytes_teem_message_overflow.nrrd", "has a NRRD header line of 1161 bytes (line 2: 'cont"},
+        // Not NRRD content, but "DICM" at byte 128: the content sniffing handed it to GDCM, whose assert
+        // aborted the process (local nrrd fuzz run, seed 4); a .nrrd is now read as NRRD only.
+        {"nrrd_dicm_at_128_gdcm_assert.nrrd", "is named as a NRRD file but its content does not start as one does"},
+        // The same overflow with 7 NULs 48 bytes into the line: teem's line does not end at a NUL (local nrrd
+        // fuzz run, seed 13, after 67,382 executions, once the line length was counted up to a NUL).
+        {"nrrd_field_line_nul_at_48_teem_message_overflow.nrrd", "has a NRRD header line of 1138 bytes (line 2: 'cont"},
     };
     for (const auto& c : cases) {
         INFO(c.file);
@@ -330,7 +446,7 @@ TEST_CASE("MetaImage records that come twice are refused before ITK reads", "[sc
     }
 }
 
-TEST_CASE("MetaImage string records longer than MetaIO's char[255] are refused before ITK reads; 254 read",
+TEST_CASE("MetaImage string records longer than MetaIO's char[255] are refused before ITK reads, 254 read",
           "[scan_bounds]")
 {
     // MetaObject::M_Read strcpy's Comment, ObjectType, ObjectSubType and Name (trimmed) into char[255]

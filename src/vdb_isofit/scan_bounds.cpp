@@ -37,7 +37,6 @@ struct DataLayout
     std::string encodingName = "raw";
     std::vector<fs::path> files;  ///< data files; empty = attached after the header
     uint64_t dataStart = 0;       ///< attached: first byte after the header
-    bool folderBound = false;     ///< a list or pattern of files: bounded by the folder's files
     uint64_t compressedSize = 0;  ///< MetaImage CompressedDataSize (0 = not given)
     uint64_t lineSkip = 0;        ///< NRRD "line skip": lines of each data file before its data
     int64_t byteSkip = 0;         ///< NRRD "byte skip": bytes after them (decompressed bytes for gzip; -1: data at the end)
@@ -70,11 +69,115 @@ fs::path data_file(const std::string& header, const std::string& name)
     return p.is_absolute() ? p : fs::path(header).parent_path() / p;
 }
 
+/// The longest NRRD field line (not a comment or key/value pair) and listed data file name read: teem
+/// quotes a line (or a file) it refuses in a message of at most 1 KB, after a prefix of up to ~100 bytes.
+constexpr size_t kNrrdMaxFieldLine = 512;
+
+/// Whether teem takes a NRRD "data file" value as a file-name pattern ("slice%03d.raw 1 40 1"): its first
+/// '%' that is not "%%" is followed by digits and 'd' (teem's _nrrdContainsPercentThisAndMore).
+bool nrrd_is_pattern(const std::string& value)
+{
+    for (size_t i = value.find('%'); i != std::string::npos; i = value.find('%', i)) {
+        if (i + 1 >= value.size()) return false;
+        if (value[i + 1] == '%') {
+            i += 2;
+            continue;
+        }
+        size_t j = i + 1;
+        while (j < value.size() && std::isdigit((unsigned char)value[j])) ++j;
+        return j < value.size() && value[j] == 'd';
+    }
+    return false;
+}
+
+/// The data files of a NRRD pattern "FORMAT MIN MAX STEP [DIM]", named as teem names them, after checking
+/// what teem does not. teem (ITK 5.2's NrrdIO) hands FORMAT to sprintf as the format with one int, into a
+/// buffer of its length plus 10 (nrrd fuzz target, Release CLI: "a%d%n 1 1 1" aborted with glibc's "%n in
+/// writable segment", "a%9999d 1 1 1" with "malloc(): corrupted top size", "a%d%s%s%s 1 1 1" crashed),
+/// and counts the files in an int loop that never ends when MAX is near INT_MAX. So FORMAT may hold one
+/// conversion, %d with a width of at most two digits, besides "%%"; the numbers stay within 10^9 and the
+/// files at 10^5; every name then fits teem's buffer (checked) and each file is bounded like a single one.
+void nrrd_pattern_files(const std::string& path, const std::string& value, DataLayout& d)
+{
+    const std::string what = "'" + printable(path) + "' names its data as the pattern of files 'data file: " +
+                             printable(value.substr(0, 200)) + "'";
+    const size_t cut = value.find_first_of(" \t");
+    const std::string format = value.substr(0, cut);
+    int conversions = 0;
+    for (size_t i = 0; i < format.size(); ++i) {
+        if (format[i] != '%') continue;
+        if (i + 1 < format.size() && format[i + 1] == '%') {
+            ++i;
+            continue;
+        }
+        size_t j = i + 1;
+        while (j < format.size() && std::isdigit((unsigned char)format[j])) ++j;
+        if (j >= format.size() || format[j] != 'd' || j - i - 1 > 2 || ++conversions > 1)
+            throw InputError(what + ", whose name holds a '%' other than one %d (with a width of at most two "
+                             "digits) and \"%%\"; ITK would hand it to printf as the format. Correct the "
+                             "header's data file line (it is text), or save the volume as one file");
+        i = j;
+    }
+    long long num[3] = {0, 0, 0};
+    const char* p = value.c_str() + (cut == std::string::npos ? value.size() : cut);
+    for (long long& n : num) {
+        char* end = nullptr;
+        errno = 0;
+        n = std::strtoll(p, &end, 10);
+        if (end == p || errno != 0 || n < -1000000000LL || n > 1000000000LL)
+            throw InputError(what + ", without three whole numbers from -10^9 to 10^9 (first, last, step) after "
+                             "the name; correct the header's data file line (it is text)");
+        p = end;
+    }
+    const long long first = num[0], last = num[1], step = num[2];
+    if (step == 0 || (last - first) * (step > 0 ? 1 : -1) < 0)
+        throw InputError(what + ", whose step does not lead from the first number to the last; correct the "
+                         "header's data file line (it is text)");
+    const long long count = (last - first) / step + 1;
+    if (count > 100000)
+        throw InputError(what + ", which names " + std::to_string(count) + " files (100000 at most); the header "
+                         "is corrupt, correct its data file line or save the volume as one file");
+    for (long long k = 0, n = first; k < count; ++k, n += step) {
+        char name[4096];
+        const int len = std::snprintf(name, sizeof name, format.c_str(), int(n));
+        if (len < 0 || size_t(len) > format.size() + 10 || size_t(len) >= sizeof name)
+            throw InputError(what + ", whose file " + std::to_string(n) + " gets a longer name than ITK's "
+                             "reader holds; correct the header's data file line (it is text)");
+        d.files.push_back(data_file(path, name));
+    }
+}
+
+/// The data files of a NRRD "data file: LIST": the lines after `from` in `head`, to the file's end.
+void nrrd_list_files(const std::string& path, const std::string& head, size_t from, DataLayout& d)
+{
+    const std::string what = "'" + printable(path) + "' lists its data files ('data file: LIST')";
+    std::error_code ec;
+    if (fs::file_size(path, ec) > head.size())
+        throw InputError(what + " over more than 1 MB of names; the header is corrupt, re-export it");
+    size_t pos = from;
+    while (pos < head.size()) {
+        size_t eol = head.find('\n', pos);
+        if (eol == std::string::npos) eol = head.size();
+        std::string name = head.substr(pos, eol - pos);
+        if (!name.empty() && name.back() == '\r') name.pop_back();
+        pos = eol + 1;
+        // teem takes an empty line as a name too, i.e. the header's folder.
+        if (name.empty())
+            throw InputError(what + " with an empty line among the names; remove it (the header is text)");
+        if (name.size() > kNrrdMaxFieldLine) // teem quotes a name it cannot open
+            throw InputError(what + " with a name of " + std::to_string(name.size()) + " bytes (" +
+                             std::to_string(kNrrdMaxFieldLine) + " at most); the header is corrupt, re-export it");
+        if (d.files.size() >= 100000)
+            throw InputError(what + " with more than 100000 names; the header is corrupt, re-export it");
+        d.files.push_back(data_file(path, c_string(name)));
+    }
+}
+
 /// NRRD: "field: value" lines up to the first empty line; data attached after it unless "data file:".
 DataLayout nrrd_layout(const std::string& path, const std::string& head)
 {
     DataLayout d;
-    size_t pos = 0;
+    size_t pos = 0, lineNumber = 0;
     bool ended = false;
     while (pos < head.size()) {
         size_t eol = head.find('\n', pos);
@@ -83,11 +186,27 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
         std::string line = head.substr(pos, eol - pos);
         if (!line.empty() && line.back() == '\r') line.pop_back();
         pos = last ? eol : eol + 1;
+        ++lineNumber;
         if (line.empty()) {
             ended = true;
             break;
         }
-        if (line[0] == '#' || line.find(":=") != std::string::npos) continue; // comment, key/value pair
+        // teem (ITK 5.2's NrrdIO) formats its error messages with vsprintf into a 1 KB stack buffer and
+        // quotes the header line (or its value) it refuses: a longer line overflowed it (nrrd fuzz target:
+        // a 1161-byte line that is no field, "*** buffer overflow detected ***" in Release; 954 bytes read,
+        // 974 did not). Fields are far shorter (3-D space directions at full precision take ~240 bytes);
+        // comments and key/value pairs are stored, never quoted, so they may be long, unless a NUL makes
+        // what teem sees uncertain. The line counts whole: a NUL does not end the line teem quotes (nrrd
+        // fuzz target: 7 NULs 48 bytes into a 1138-byte line, the message still quoted 1080 bytes of it).
+        const bool nul = line.find('\0') != std::string::npos;
+        if (!nul && (line[0] == '#' || line.find(":=") != std::string::npos)) continue; // comment, key/value
+        const size_t quoted = line.size();
+        if (quoted > kNrrdMaxFieldLine)
+            throw InputError("'" + printable(path) + "' has a NRRD header line of " + std::to_string(quoted) +
+                             " bytes (line " + std::to_string(lineNumber) + ": '" + printable(line.substr(0, 24)) +
+                             "...'); fields longer than " + std::to_string(kNrrdMaxFieldLine) +
+                             " bytes are refused (ITK's NRRD reader overflows its message buffer on them): the "
+                             "header is corrupt, shorten the line (it is text) or re-export the file");
         const size_t colon = line.find(':');
         if (colon == std::string::npos) continue;
         const std::string field = lower(trim(line.substr(0, colon)));
@@ -110,7 +229,12 @@ DataLayout nrrd_layout(const std::string& path, const std::string& head)
             else if (line) d.lineSkip = uint64_t(n);
             else d.byteSkip = int64_t(n);
         } else if (field == "data file" || field == "datafile") {
-            if (value.rfind("LIST", 0) == 0 || value.find('%') != std::string::npos) d.folderBound = true;
+            if (value.rfind("LIST", 0) == 0) {
+                // teem reads every line after this one, to the file's end, as a data file name.
+                nrrd_list_files(path, head, pos, d);
+                break;
+            }
+            if (nrrd_is_pattern(value)) nrrd_pattern_files(path, value, d);
             else d.files.push_back(data_file(path, value));
         }
     }
@@ -135,6 +259,7 @@ struct MetaRecord
     size_t nameBytes = 0;    ///< the name as MetaIO copies it (C string, blanks not yet trimmed)
     size_t valueStart = 0;   ///< offset of the value in the header
     size_t end = 0;          ///< offset after the record's line
+    bool tooLong = false;    ///< the value's line runs past MetaIO's 499 characters (the last record split)
 };
 
 /// The records up to and including ElementDataFile (where MetaIO stops reading the header).
@@ -165,10 +290,10 @@ std::vector<MetaRecord> meta_records(const std::string& head)
         r.value = c_string(head.substr(p, std::min<size_t>(eol - p, 499)));
         while (!r.value.empty() && std::isspace(static_cast<unsigned char>(r.value.back()))) r.value.pop_back();
         r.end = std::min(eol + 1, n);
-        const bool tooLong = eol - p > 499; // getline fails: MetaIO reads nothing more
+        r.tooLong = eol - p > 499; // MetaIO's getline fails; what it does then is not emulated here
         out.push_back(r);
         p = r.end;
-        if (out.back().name == "ElementDataFile" || tooLong) break;
+        if (out.back().name == "ElementDataFile" || out.back().tooLong) break;
     }
     return out;
 }
@@ -187,6 +312,13 @@ DataLayout meta_layout(const std::string& path, const std::string& head)
     DataLayout d;
     bool binary = true, compressed = false;
     for (const MetaRecord& r : meta_records(head)) {
+        // The split here stops at such a line, MetaIO did not (mha fuzz target: a 503-byte value with NULs,
+        // then "ElementDataFile = LOCAN", a missing file MetaIO opened, leaking its 520-byte ifstream, while
+        // the checks here saw no data file line). No writer makes such a line.
+        if (r.tooLong)
+            throw InputError("'" + printable(path) + "' has a MetaImage header line '" + printable(r.name.substr(0, 24)) +
+                             " = ...' whose value runs past MetaIO's 499 characters; the header is corrupt, "
+                             "shorten the line (it is text) or re-export the file");
         const bool yes = !r.value.empty() && (r.value[0] == 'T' || r.value[0] == 't' || r.value[0] == '1');
         if (r.name == "BinaryData") binary = yes;
         else if (r.name == "CompressedData") compressed = yes;
@@ -340,14 +472,52 @@ uint64_t after_lines(const fs::path& p, uint64_t offset, uint64_t lines, const s
                      "corrupt, re-export it");
 }
 
+/// Throws InputError when a data file named in a header is a folder, not a regular file, or cannot be
+/// opened (`what` names the header in the message).
+void check_data_files(const std::string& what, const DataLayout& d)
+{
+    // A named data file must open: MetaIO leaks its ifstream when the open fails (mha fuzz target:
+    // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3", which announces no bytes and so passed the size
+    // bound of check_announced_size()), and the message is clearer here than ITK's.
+    for (const auto& f : d.files) {
+        std::error_code ec;
+        if (fs::is_directory(f, ec))
+            throw InputError(what + " names the data file '" + printable(f.string()) +
+                             "', which is a folder; correct the header's data file line");
+        // A device or a pipe holds no bounded data, and opening a pipe blocks until a writer comes.
+        if (fs::exists(f, ec) && !fs::is_regular_file(f, ec))
+            throw InputError(what + " names the data file '" + printable(f.string()) +
+                             "', which is not a regular file (a device, a pipe or a socket); copy the data to "
+                             "a file and name that in the header");
+        if (!std::ifstream(f, std::ios::binary).is_open())
+            throw InputError(what + " names the data file '" + printable(f.string()) +
+                             "', which does not exist or cannot be opened; put the data file next to the "
+                             "header, or correct the header's data file line");
+    }
+}
+
 } // namespace
 
 void check_header_fields(const std::string& path, const std::string& format)
 {
+    if (format == "nrrd") {
+        // teem parses the data file line and opens the first data file (reading its line skip) while ITK
+        // reads the header, before check_announced_size() can run: a hostile pattern reached sprintf
+        // there, and a pipe would block the open.
+        check_data_files("'" + printable(path) + "'", nrrd_layout(path, read_head(path)));
+        return;
+    }
     if (format != "metaimage") return;
     const std::string head = read_head(path);
     std::set<std::string> seen;
     for (const MetaRecord& r : meta_records(head)) {
+        // The split here stops at such a line, MetaIO did not (mha fuzz target: a 503-byte value with NULs,
+        // then "ElementDataFile = LOCAN", a missing file MetaIO opened, leaking its 520-byte ifstream, while
+        // the checks here saw no data file line). No writer makes such a line.
+        if (r.tooLong)
+            throw InputError("'" + printable(path) + "' has a MetaImage header line '" + printable(r.name.substr(0, 24)) +
+                             " = ...' whose value runs past MetaIO's 499 characters; the header is corrupt, "
+                             "shorten the line (it is text) or re-export the file");
         // MET_Read reads a record that comes twice twice, and what depends on it keeps the first one's
         // length: "NDims = 3", "DimSize = 54 4 3", "NDims = 4" left ITK a fourth size MetaIO never set, and
         // MetaIO then wrote its ASCII voxels past ITK's buffer (mha fuzz target: glibc's "free(): invalid
@@ -389,28 +559,11 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     if (d.encoding == Encoding::Unsupported)
         throw InputError(what + " has " + printable(d.encodingName) +
                          "-encoded data, which this build of ITK cannot read; re-save it raw or gzip-compressed");
-    // A named data file must open: MetaIO leaks its ifstream when the open fails (mha fuzz target:
-    // "ElementDataFile = LOCOAL" with "DimSize = 0 4 3", which announces no bytes and so passed the size
-    // bound below), and the message is clearer here than ITK's.
-    for (const auto& f : d.files) {
-        std::error_code ec;
-        if (fs::is_directory(f, ec))
-            throw InputError(what + " names the data file '" + printable(f.string()) +
-                             "', which is a folder; correct the header's data file line");
-        if (!std::ifstream(f, std::ios::binary).is_open())
-            throw InputError(what + " names the data file '" + printable(f.string()) +
-                             "', which does not exist or cannot be opened; put the data file next to the "
-                             "header, or correct the header's data file line");
-    }
+    check_data_files(what, d);
     const long double announced = (long double)scan.voxels * (long double)scan.bytesPerVoxel;
-    // The bytes that can hold data: the attached tail, the named files, or every file of the folder.
+    // The bytes that can hold data: the attached tail or the named files.
     std::vector<std::pair<fs::path, uint64_t>> sources; // file, offset of its data
-    if (d.folderBound) {
-        std::error_code ec;
-        const fs::path dir = fs::path(path).parent_path().empty() ? fs::path(".") : fs::path(path).parent_path();
-        for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec))
-            sources.emplace_back(it->path(), 0);
-    } else if (d.files.empty()) {
+    if (d.files.empty()) {
         sources.emplace_back(path, d.dataStart);
     } else {
         for (const auto& f : d.files) sources.emplace_back(f, 0);
@@ -419,7 +572,7 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     // "lineskip: 1" made teem start its gzip stream at the first line break inside it, fail, and leak the
     // open stream, 23 KB, while this check inflated the stream from the header's end).
     long double skippedInflated = 0; // gzip: byte skip counts decompressed bytes
-    if (!d.folderBound && (d.skipUnreadable || d.lineSkip > 0 || d.byteSkip != 0)) {
+    if (d.skipUnreadable || d.lineSkip > 0 || d.byteSkip != 0) {
         if (d.skipUnreadable)
             throw InputError(what + " has a 'line skip' below 0 or a 'byte skip' below -1 (or not a number); the "
                              "header is corrupt, correct that line (it is text) or re-export the file");

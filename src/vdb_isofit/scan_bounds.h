@@ -19,11 +19,14 @@ struct AnnouncedScan
     uint64_t bytesPerVoxel = 0;///< component size times components, > 0
 };
 
-/// Throws InputError when a MetaImage header (format "metaimage"; other formats: nothing is checked)
-/// has an NDims line that is not a whole number from 1 to 10. Called before ITK's MetaImageIO parses the
-/// header: MetaIO reads as many values for every NDims-sized field (DimSize, ElementSpacing, Offset, ...)
-/// as NDims says, each failed extraction taking a moment, and keeps 10 dimensions at most (metaImage.h,
-/// m_DimSize[10]); measured: "NDims = 444444444444444444444444444443" in a 342-byte .mha kept
+/// Called before ITK parses the header (other formats than "nrrd" and "metaimage": nothing is checked).
+/// NRRD: throws InputError for a field line over 512 bytes (teem quotes a line it refuses into a 1 KB
+/// message buffer), and for data files that are folders, not regular files, missing, or a list or pattern
+/// check_announced_size() refuses (teem formats the pattern's names and opens the first data file while
+/// ITK reads the header). MetaImage: throws for a record that comes twice, names or copied values too
+/// long for MetaIO's char[255], and an NDims that is not a whole number from 1 to 10: MetaIO reads as
+/// many values for every NDims-sized field (DimSize, ElementSpacing, Offset, ...) as NDims says, each
+/// failed extraction taking a moment, and keeps 10 dimensions at most (metaImage.h, m_DimSize[10]); measured: "NDims = 444444444444444444444444444443" in a 342-byte .mha kept
 /// ReadImageInformation busy past libFuzzer's 20 s timeout (mha fuzz target). Cost: reading the header
 /// (up to 1 MB) once.
 void check_header_fields(const std::string& path, const std::string& format);
@@ -35,9 +38,12 @@ void check_header_fields(const std::string& path, const std::string& format);
 ///   only up to the announced size (so the check costs at most one decompression of the real data);
 ///   MetaImage's CompressedDataSize must fit in the file too;
 /// - text data (ascii, hex): at least one byte per voxel.
-/// A list or pattern of data files (NRRD "LIST", "%d", MetaImage "LIST", "%03d") is bounded by the sizes of
-/// all regular files in the header's folder. Cost: reading the header again (up to 1 MB), plus one
-/// inflate pass for compressed data; memory O(64 KB).
+/// A NRRD list or pattern of data files ("data file: LIST", "slice%03d.raw 1 40 1") is bounded by the files
+/// it names, each like a single data file; a pattern's name may hold one %d (width of two digits at most)
+/// besides "%%", its numbers lie within 10^9, and up to 10^5 files (ITK's reader hands the pattern to
+/// sprintf). MetaImage lists and patterns are refused. A data file that is not a regular file (a device,
+/// a pipe) is refused. Cost: reading the header again (up to 1 MB), plus one inflate pass for compressed
+/// data; memory O(64 KB).
 void check_announced_size(const std::string& path, const AnnouncedScan& scan);
 
 } // namespace vdb_isofit

@@ -30,6 +30,7 @@
 #include <sstream>
 
 #include <cstdio>
+#include <cstring>
 #include <unistd.h>
 
 namespace vdb_isofit {
@@ -312,6 +313,22 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
         {"minc", itk::MINCImageIO::New().GetPointer()},
         {"dicom", itk::GDCMImageIO::New().GetPointer()},
     };
+    // A name that says NRRD, MetaImage or MINC is read by that format only: the content sniffing below
+    // would hand a broken file of those formats to the next candidates, GDCM last, which aborts the
+    // process on some truncated inputs (Debian's GDCM 3.0 keeps its asserts: nrrd fuzz target, a 133-byte
+    // file with "DICM" at byte 128, "gdcmReader.cxx:385: Assertion `is.good()' failed").
+    auto ends = [&](const char* e) {
+        const size_t n = std::strlen(e);
+        return low.size() > n && low.compare(low.size() - n, n, e) == 0;
+    };
+    const char* named = ends(".nrrd") || ends(".nhdr") ? "nrrd"
+                        : ends(".mha") || ends(".mhd") ? "metaimage"
+                        : mincName                     ? "minc"
+                                                       : nullptr;
+    static const std::map<std::string, std::string> format_label = {
+        {"nrrd", "NRRD"}, {"metaimage", "MetaImage"}, {"minc", "MINC"}};
+    if (named)
+        ios.erase(std::remove_if(ios.begin(), ios.end(), [&](const auto& c) { return c.first != named; }), ios.end());
     std::string format;
     itk::ImageIOBase::Pointer io;
     for (auto& [name, candidate] : ios) {
@@ -327,6 +344,11 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
             break;
         }
     }
+    if (!io && named)
+        throw InputError("'" + printable(path) + "' is named as a " +
+                         (format_label.count(named) ? format_label.at(named) : std::string(named)) +
+                         " file but its content does not start as one does; the file is damaged, or rename it "
+                         "after its real format");
     if (!io)
         throw InputError("'" + path + "' is not a format vdb_isofit reads (NIfTI .nii/.nii.gz/.hdr, NRRD .nrrd/.nhdr, "
                          "MetaImage .mha/.mhd, MINC .mnc, DICOM, INR .inr, or OpenVDB .vdb); convert it to one of them");
