@@ -16,7 +16,9 @@ target_compile_definitions(vdb_isofit_tests PRIVATE
   VDB_ISOFIT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # Test files go to each test case's own fresh directory (helpers.h temp_dir), never to a fixed path.
 add_dependencies(vdb_isofit_tests vdb_isofit_cli vdb_isofit_launcher)
-catch_discover_tests(vdb_isofit_tests)
+# --warn NoTests: a name CTest cannot pass whole (a ';' splits it into two) matches no test case and then
+# fails instead of passing with nothing run (found in session 19: four cases had never run under CTest).
+catch_discover_tests(vdb_isofit_tests EXTRA_ARGS --warn NoTests)
 
 # The random-volume soak over any seed range (scripts/soak.sh runs 1000; the CTest [soak] case runs 30).
 add_executable(vdb_isofit_soak soak_main.cpp soak.cpp ${VDB_ISOFIT_TEST_HELPERS})

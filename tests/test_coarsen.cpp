@@ -54,7 +54,7 @@ TEST_CASE("coarsen_base_mesh keeps topology, stays within its error bound and co
     }
 }
 
-TEST_CASE("coarsen_base_mesh: tighter error bounds keep more triangles; bad options", "[coarsen]")
+TEST_CASE("coarsen_base_mesh: tighter error bounds keep more triangles, bad options throw", "[coarsen]")
 {
     auto phi = make_level_set_grid(torus_shape(14.0, 12.75), 1.0);
     Mesh base = extract_base_mesh(*phi);

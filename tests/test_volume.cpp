@@ -130,7 +130,7 @@ TEST_CASE("fog and level-set versions of the same shape give the same S^0 within
     }
 }
 
-TEST_CASE("DoubleGrid input is converted to float; anisotropic voxels resampled to cubic on request", "[volume]")
+TEST_CASE("DoubleGrid input is converted to float, anisotropic voxels resampled to cubic on request", "[volume]")
 {
     const TestShape shape = standard_shape(ShapeKind::Sphere, 40);
     auto fg = make_level_set_grid(shape, 1.0);
