@@ -226,9 +226,9 @@ TEST_CASE("NRRD lists and patterns of data files: read file by file, hostile pat
         {"pattern_down.nhdr", head + "data file: t%d%%.raw 11 7 -2\n", ""}, // "%%": a '%' in the names
         {"list.nhdr", head + "data file: LIST\ns01.raw\ns02.raw\ns03.raw\n", ""},
         {"list_crlf.nhdr", head + "data file: LIST\r\ns01.raw\r\ns02.raw\r\ns03.raw\r\n", ""},
-        // ITK 5.2's teem hands the name to sprintf as the format, into a buffer of its length + 10 (nrrd
-        // fuzz target; in the Release CLI these aborted: "%n in writable segment", "malloc(): corrupted top
-        // size", or crashed reading stray pointers for %s).
+        // ITK 5.2's teem hands the name to sprintf as the format, into a buffer of its length + 10 (found
+        // reading teem's code after the nrrd fuzz target's abort; in the Release CLI these aborted: "%n in
+        // writable segment", "malloc(): corrupted top size", or crashed reading stray pointers for %s).
         {"percent_n.nhdr", head + "data file: a%d%n 1 3 1\n", "whose name holds a '%' other than one %d"},
         {"wide.nhdr", head + "data file: a%9999d 1 3 1\n", "whose name holds a '%' other than one %d"},
         {"percent_s.nhdr", head + "data file: a%d%s%s%s 1 3 1\n", "whose name holds a '%' other than one %d"},

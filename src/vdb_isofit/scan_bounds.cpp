@@ -92,9 +92,9 @@ bool nrrd_is_pattern(const std::string& value)
 
 /// The data files of a NRRD pattern "FORMAT MIN MAX STEP [DIM]", named as teem names them, after checking
 /// what teem does not. teem (ITK 5.2's NrrdIO) hands FORMAT to sprintf as the format with one int, into a
-/// buffer of its length plus 10 (nrrd fuzz target, Release CLI: "a%d%n 1 1 1" aborted with glibc's "%n in
-/// writable segment", "a%9999d 1 1 1" with "malloc(): corrupted top size", "a%d%s%s%s 1 1 1" crashed),
-/// and counts the files in an int loop that never ends when MAX is near INT_MAX. So FORMAT may hold one
+/// buffer of its length plus 10 (read in teem's code after a nrrd fuzz abort; in the Release CLI "a%d%n 1 1
+/// 1" aborted with "%n in writable segment", "a%9999d 1 1 1" with "malloc(): corrupted top size",
+/// "a%d%s%s%s 1 1 1" crashed), and counts the files in an int loop that never ends when MAX is near INT_MAX. So FORMAT may hold one
 /// conversion, %d with a width of at most two digits, besides "%%"; the numbers stay within 10^9 and the
 /// files at 10^5; every name then fits teem's buffer (checked) and each file is bounded like a single one.
 void nrrd_pattern_files(const std::string& path, const std::string& value, DataLayout& d)
@@ -312,13 +312,6 @@ DataLayout meta_layout(const std::string& path, const std::string& head)
     DataLayout d;
     bool binary = true, compressed = false;
     for (const MetaRecord& r : meta_records(head)) {
-        // The split here stops at such a line, MetaIO did not (mha fuzz target: a 503-byte value with NULs,
-        // then "ElementDataFile = LOCAN", a missing file MetaIO opened, leaking its 520-byte ifstream, while
-        // the checks here saw no data file line). No writer makes such a line.
-        if (r.tooLong)
-            throw InputError("'" + printable(path) + "' has a MetaImage header line '" + printable(r.name.substr(0, 24)) +
-                             " = ...' whose value runs past MetaIO's 499 characters; the header is corrupt, "
-                             "shorten the line (it is text) or re-export the file");
         const bool yes = !r.value.empty() && (r.value[0] == 'T' || r.value[0] == 't' || r.value[0] == '1');
         if (r.name == "BinaryData") binary = yes;
         else if (r.name == "CompressedData") compressed = yes;
