@@ -94,9 +94,10 @@ bool nrrd_is_pattern(const std::string& value)
 /// what teem does not. teem (ITK 5.2's NrrdIO) hands FORMAT to sprintf as the format with one int, into a
 /// buffer of its length plus 10 (read in teem's code after a nrrd fuzz abort; in the Release CLI "a%d%n 1 1
 /// 1" aborted with "%n in writable segment", "a%9999d 1 1 1" with "malloc(): corrupted top size",
-/// "a%d%s%s%s 1 1 1" crashed), and counts the files in an int loop that never ends when MAX is near INT_MAX. So FORMAT may hold one
-/// conversion, %d with a width of at most two digits, besides "%%"; the numbers stay within 10^9 and the
-/// files at 10^5; every name then fits teem's buffer (checked) and each file is bounded like a single one.
+/// "a%d%s%s%s 1 1 1" crashed), and counts the files in an int loop that never ends when MAX is near
+/// INT_MAX. So FORMAT may hold one conversion, %d with a width of at most two digits, besides "%%"; the
+/// numbers stay within 10^9 and the files at 10^5; every name then fits teem's buffer (checked) and each
+/// file is bounded like a single one.
 void nrrd_pattern_files(const std::string& path, const std::string& value, DataLayout& d)
 {
     const std::string what = "'" + printable(path) + "' names its data as the pattern of files 'data file: " +
@@ -552,7 +553,7 @@ void check_announced_size(const std::string& path, const AnnouncedScan& scan)
     if (d.encoding == Encoding::Unsupported)
         throw InputError(what + " has " + printable(d.encodingName) +
                          "-encoded data, which this build of ITK cannot read; re-save it raw or gzip-compressed");
-    check_data_files(what, d);
+    if (scan.format != "nrrd") check_data_files(what, d); // NRRD's: by check_header_fields(), before ITK read
     const long double announced = (long double)scan.voxels * (long double)scan.bytesPerVoxel;
     // The bytes that can hold data: the attached tail or the named files.
     std::vector<std::pair<fs::path, uint64_t>> sources; // file, offset of its data

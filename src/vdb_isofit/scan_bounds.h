@@ -26,9 +26,9 @@ struct AnnouncedScan
 /// ITK reads the header). MetaImage: throws for a record that comes twice, names or copied values too
 /// long for MetaIO's char[255], and an NDims that is not a whole number from 1 to 10: MetaIO reads as
 /// many values for every NDims-sized field (DimSize, ElementSpacing, Offset, ...) as NDims says, each
-/// failed extraction taking a moment, and keeps 10 dimensions at most (metaImage.h, m_DimSize[10]); measured: "NDims = 444444444444444444444444444443" in a 342-byte .mha kept
-/// ReadImageInformation busy past libFuzzer's 20 s timeout (mha fuzz target). Cost: reading the header
-/// (up to 1 MB) once.
+/// failed extraction taking a moment, and keeps 10 dimensions at most (metaImage.h, m_DimSize[10]);
+/// measured: "NDims = 444444444444444444444444444443" in a 342-byte .mha kept ReadImageInformation busy
+/// past libFuzzer's 20 s timeout (mha fuzz target). Cost: reading the header (up to 1 MB) once.
 void check_header_fields(const std::string& path, const std::string& format);
 
 /// Throws InputError when the data of the NRRD / MetaImage file `path` cannot hold `scan`'s voxels:
@@ -42,7 +42,7 @@ void check_header_fields(const std::string& path, const std::string& format);
 /// it names, each like a single data file; a pattern's name may hold one %d (width of two digits at most)
 /// besides "%%", its numbers lie within 10^9, and up to 10^5 files (ITK's reader hands the pattern to
 /// sprintf). MetaImage lists and patterns are refused. A data file that is not a regular file (a device,
-/// a pipe) is refused. Cost: reading the header again (up to 1 MB), plus one inflate pass for compressed
+/// a pipe) is refused (NRRD's data files are checked by check_header_fields(), which must run first). Cost: reading the header again (up to 1 MB), plus one inflate pass for compressed
 /// data; memory O(64 KB).
 void check_announced_size(const std::string& path, const AnnouncedScan& scan);
 

@@ -303,8 +303,11 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     // ITK's MINCImageIO claims files by their name (.mnc, .mnc2), and only libminc prints on fd 2 itself.
     std::string low = path;
     for (auto& c : low) c = char(std::tolower(static_cast<unsigned char>(c)));
-    const bool mincName = (low.size() > 4 && low.compare(low.size() - 4, 4, ".mnc") == 0) ||
-                          (low.size() > 5 && low.compare(low.size() - 5, 5, ".mnc2") == 0);
+    auto ends = [&](const char* e) {
+        const size_t n = std::strlen(e);
+        return low.size() > n && low.compare(low.size() - n, n, e) == 0;
+    };
+    const bool mincName = ends(".mnc") || ends(".mnc2");
     std::optional<QuietLibraries> quiet(std::in_place, mincName);
     // The IO classes tried, in this order; each recognises its files by content (magic, header size).
     std::vector<std::pair<std::string, itk::ImageIOBase::Pointer>> ios = {
@@ -317,17 +320,11 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     // would hand a broken file of those formats to the next candidates, GDCM last, which aborts the
     // process on some truncated inputs (Debian's GDCM 3.0 keeps its asserts: nrrd fuzz target, a 133-byte
     // file with "DICM" at byte 128, "gdcmReader.cxx:385: Assertion `is.good()' failed").
-    auto ends = [&](const char* e) {
-        const size_t n = std::strlen(e);
-        return low.size() > n && low.compare(low.size() - n, n, e) == 0;
-    };
-    const char* named = ends(".nrrd") || ends(".nhdr") ? "nrrd"
-                        : ends(".mha") || ends(".mhd") ? "metaimage"
-                        : mincName                     ? "minc"
-                                                       : nullptr;
-    static const std::map<std::string, std::string> format_label = {
-        {"nrrd", "NRRD"}, {"metaimage", "MetaImage"}, {"minc", "MINC"}};
-    if (named)
+    std::string named, label; // the format the name gives, and how messages call it ("" = none)
+    if (ends(".nrrd") || ends(".nhdr")) named = "nrrd", label = "NRRD";
+    else if (ends(".mha") || ends(".mhd")) named = "metaimage", label = "MetaImage";
+    else if (mincName) named = "minc", label = "MINC";
+    if (!named.empty())
         ios.erase(std::remove_if(ios.begin(), ios.end(), [&](const auto& c) { return c.first != named; }), ios.end());
     std::string format;
     itk::ImageIOBase::Pointer io;
@@ -344,9 +341,8 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
             break;
         }
     }
-    if (!io && named)
-        throw InputError("'" + printable(path) + "' is named as a " +
-                         (format_label.count(named) ? format_label.at(named) : std::string(named)) +
+    if (!io && !named.empty())
+        throw InputError("'" + printable(path) + "' is named as a " + label +
                          " file but its content does not start as one does; the file is damaged, or rename it "
                          "after its real format");
     if (!io)
