@@ -410,33 +410,69 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                     next[v] = pl.pull(old[v] + opt.smoothingDamping * d, opt.newtonSteps);
                 }
             });
-            // The undo pass is serial by definition (a vertex's check sees the earlier vertices' accepted
-            // moves), but rejections are rare (0.4% of the moves on the MRI brain), so every verdict is
-            // first computed in parallel on the guess that all earlier moves were accepted: vertex v then
-            // sees next[w] for w < v and old[w] for w > v, which is exactly the serial state unless some
-            // earlier w that v's check reads was rejected. The serial pass below re-checks only those
-            // vertices (the relation "reads the position of" is symmetric: see move_verdict), so the
-            // result is the serial one for any thread count.
+            // The undo pass is serial by definition: vertex v's check sees the earlier vertices' moves where
+            // they were accepted (w < v: next[w] accepted, else old[w]; w > v: old[w]). That makes the
+            // accepted flags the solution of a lower-triangular system, which a fixed-point iteration solves
+            // in parallel: every verdict first on the guess that all moves are accepted, then, round after
+            // round, again only for the vertices after a vertex whose flag changed in the previous round and
+            // whose check reads its position (the relation is symmetric: see move_verdict), each reading the
+            // flags as the previous round left them. A vertex's flag is final once those of the earlier
+            // vertices it reads are, so the rounds end, with the serial pass's flags and verdicts for any
+            // thread count. Rounds measured: 3-5 per smoothing step (MRI brain: 7.8k first refusals of 214k
+            // vertices, 33k verdicts again; aniso_head: 3.0k of 19k, 9.5k again). Before, those were
+            // checked again serially: aniso_head's improvement 1.28-1.39 -> 1.21-1.29 s (same meshes).
             std::vector<signed char> verdict(nv, kMoveOk);
-            std::vector<char> recheck(nv, opt.parallelChecks ? 0 : 1);
             if (opt.parallelChecks) {
-                tbb::parallel_for(tbb::blocked_range<size_t>(0, nv, 1024), [&](const tbb::blocked_range<size_t>& r) {
-                    const IsoPuller pl(phi);
-                    for (size_t v = r.begin(); v != r.end(); ++v) {
-                        if (!movable(v)) continue;
-                        const int vi = int(v);
-                        verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return w < vi ? next[w] : old[w]; },
-                                                  pl, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation);
+                std::vector<char> accepted(nv, 1);
+                auto check = [&](const std::vector<int>* list) {
+                    const size_t n = list ? list->size() : nv;
+                    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, list ? 64 : 1024), [&](const tbb::blocked_range<size_t>& r) {
+                        const IsoPuller pl(phi);
+                        for (size_t j = r.begin(); j != r.end(); ++j) {
+                            const size_t v = list ? size_t((*list)[j]) : j;
+                            if (!movable(v)) continue;
+                            const int vi = int(v);
+                            verdict[v] = move_verdict(ed, across, vi, next[v],
+                                                      [&](int w) -> const Vec3& { return w < vi && accepted[w] ? next[w] : old[w]; },
+                                                      pl, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation);
+                        }
+                    });
+                };
+                check(nullptr);
+                std::vector<int> changedFlags, work, reads;
+                for (size_t v = 0; v < nv; ++v)
+                    if (movable(v) && verdict[v] != kMoveOk) changedFlags.push_back(int(v));
+                std::vector<char> queued(nv, 0);
+                while (!changedFlags.empty()) {
+                    // flags first, then the vertices to check again (Jacobi: all read the same flags)
+                    for (int w : changedFlags) accepted[size_t(w)] = verdict[size_t(w)] == kMoveOk;
+                    work.clear();
+                    for (int w : changedFlags) {
+                        move_reads(ed, w, reads);
+                        for (int x : reads)
+                            if (x > w && !queued[size_t(x)] && movable(size_t(x))) {
+                                queued[size_t(x)] = 1;
+                                work.push_back(x);
+                            }
                     }
-                });
+                    for (int x : work) queued[size_t(x)] = 0;
+                    check(&work);
+                    changedFlags.clear();
+                    for (int x : work)
+                        if ((verdict[size_t(x)] == kMoveOk) != bool(accepted[size_t(x)])) changedFlags.push_back(x);
+                }
+            } else {
+                for (size_t v = 0; v < nv; ++v) {  // the plain serial pass (the tests compare both)
+                    if (!movable(v)) continue;
+                    const int vi = int(v);
+                    verdict[v] = move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
+                                              puller, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation);
+                    if (verdict[v] == kMoveOk) ed.points[v] = next[v];
+                }
             }
-            std::vector<int> reads;
             for (size_t v = 0; v < nv; ++v) {
                 if (!movable(v)) continue;
-                const int vi = int(v);
-                const int r = recheck[v] ? move_verdict(ed, across, vi, next[v], [&](int w) -> const Vec3& { return ed.points[w]; },
-                                                        puller, minArea, cosTurn, cosFold, maxErr, smoothGuard, opt.keepOrientation)
-                                         : verdict[v];
+                const signed char r = verdict[v];
                 if (r == kMoveOk) {
                     ed.points[v] = next[v];
                     continue;
@@ -444,10 +480,6 @@ ImproveStats improve_base_mesh(Mesh& mesh, const openvdb::FloatGrid& phi, const 
                 ++st.rejectedMoves;
                 if (r == kMoveFarFromSurface) ++st.rejectedError;
                 if (r == kMoveUncovers) ++st.rejectedCoverage;
-                if (!opt.parallelChecks) continue;   // every vertex is checked serially anyway
-                move_reads(ed, vi, reads);
-                for (int w : reads)
-                    if (w > vi) recheck[w] = 1;
             }
         }
         if (changed == 0 && opt.smoothingIterations == 0) break;

@@ -51,9 +51,10 @@ struct ImproveOptions
     /// level's base (fit.cpp).
     double coverageBoundVoxels = 0.5;
     /// true: the flip rule and the smoothing moves' checks are first evaluated in parallel on a guess of
-    /// the serial state (no earlier flip nearby; every earlier move in index order accepted), and only the
-    /// edges and vertices next to an earlier flip or rejected move are evaluated again serially; false:
-    /// all serially. The result is the same (tests compare both); false exists for that test.
+    /// the serial state (no earlier flip nearby; every earlier move in index order accepted); the edges next
+    /// to an earlier flip are evaluated again serially, the vertices next to an earlier rejected move again
+    /// in parallel rounds until no verdict changes (improve.cpp); false: all serially. The result is the
+    /// same (tests compare both); false exists for that test.
     bool parallelChecks = true;
 };
 
