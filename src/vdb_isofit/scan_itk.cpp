@@ -1,6 +1,7 @@
 /// @file scan_itk.cpp
 /// The formats ITK reads (NRRD, MetaImage, MINC, DICOM files and DICOM series through GDCM), turned into the project's RawScan in RAS (see scan_io.h for the frame, scan_grid.h for the grid).
 
+#include "vdb_isofit/dicom_check.h"
 #include "vdb_isofit/errors.h"
 #include "vdb_isofit/printable.h"
 #include "vdb_isofit/scan_bounds.h"
@@ -235,6 +236,18 @@ std::string fmt(double v)
 
 itk::GDCMSeriesFileNames::Pointer series_names(const std::string& dir)
 {
+    // SetDirectory below makes GDCM parse every file of the folder, and GDCM asserts on one cut short
+    // inside an element (dicom_check.h): walk them first, in name order, so the error names the first
+    // broken file.
+    {
+        namespace fs = std::filesystem;
+        std::vector<std::string> files;
+        std::error_code ec;
+        for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec))
+            if (it->is_regular_file(ec)) files.push_back(it->path().string());
+        std::sort(files.begin(), files.end());
+        for (const std::string& f : files) check_dicom_file(f);
+    }
     auto names = itk::GDCMSeriesFileNames::New();
     // Series details: slices of one UID that differ in size or orientation are listed apart instead of
     // being stacked into one wrong volume.
@@ -324,6 +337,9 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     if (ends(".nrrd") || ends(".nhdr")) named = "nrrd", label = "NRRD";
     else if (ends(".mha") || ends(".mhd")) named = "metaimage", label = "MetaImage";
     else if (mincName) named = "minc", label = "MINC";
+    // GDCM asserts on a DICOM stream cut short inside an element, already in CanReadFile: walk its
+    // structure first (dicom_check.h). Nothing to walk for other content.
+    if (named.empty()) check_dicom_file(path);
     if (!named.empty())
         ios.erase(std::remove_if(ios.begin(), ios.end(), [&](const auto& c) { return c.first != named; }), ios.end());
     std::string format;
@@ -345,6 +361,11 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
         throw InputError("'" + printable(path) + "' is named as a " + label +
                          " file but its content does not start as one does; the file is damaged, or rename it "
                          "after its real format");
+    // A file that starts as DICOM and passed the walk but that GDCM does not take: cut short between two
+    // elements (the walk cannot tell where a data set should end), or no image in it.
+    if (!io && file_looks_like_dicom(path))
+        throw InputError("'" + printable(path) + "' starts as a DICOM file but GDCM does not read an image from it: "
+                         "it is truncated or holds no pixel data; re-export or copy the file again");
     if (!io)
         throw InputError("'" + path + "' is not a format vdb_isofit reads (NIfTI .nii/.nii.gz/.hdr, NRRD .nrrd/.nhdr, "
                          "MetaImage .mha/.mhd, MINC .mnc, DICOM, INR .inr, or OpenVDB .vdb); convert it to one of them");
