@@ -9,18 +9,14 @@
 #include "vdb_isofit/dicom_check.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/mapped_file.h"
 #include "vdb_isofit/printable.h"
 
-#include <cerrno>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 
-#include <fcntl.h>
-#include <sys/mman.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 namespace vdb_isofit {
 
@@ -261,16 +257,6 @@ bool looks_like_dicom(const unsigned char* data, size_t size)
     return (g == 0x0002 || g == 0x0008) && e < 0x0100;
 }
 
-bool file_looks_like_dicom(const std::string& path)
-{
-    unsigned char head[132] = {};
-    FILE* f = std::fopen(path.c_str(), "rb");
-    if (!f) return false;
-    const size_t got = std::fread(head, 1, sizeof head, f);
-    std::fclose(f);
-    return looks_like_dicom(head, got);
-}
-
 void check_dicom_bytes(const unsigned char* data, size_t size, const std::string& label)
 {
     if (!looks_like_dicom(data, size)) return;
@@ -281,26 +267,14 @@ void check_dicom_bytes(const unsigned char* data, size_t size, const std::string
     }
 }
 
-void check_dicom_file(const std::string& path)
+bool check_dicom_file(const std::string& path)
 {
-    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return; // the reader names the problem (missing, permissions)
-    struct stat st;
-    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || st.st_size == 0) {
-        ::close(fd);
-        return;
-    }
-    const size_t size = size_t(st.st_size);
-    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd, 0);
-    ::close(fd);
-    if (map == MAP_FAILED) throw InputError("cannot read '" + printable(path) + "': " + std::strerror(errno));
-    struct Unmap
-    {
-        void* p;
-        size_t n;
-        ~Unmap() { ::munmap(p, n); }
-    } unmap{map, size};
-    check_dicom_bytes(static_cast<const unsigned char*>(map), size, path);
+    const detail::MappedFile file(path);
+    if (file.status() == detail::MappedFile::Status::MapFailed)
+        throw InputError("cannot read '" + printable(path) + "': " + file.reason());
+    if (file.status() != detail::MappedFile::Status::Ok) return false; // the reader names the problem
+    check_dicom_bytes(file.data(), file.size(), path);
+    return looks_like_dicom(file.data(), file.size());
 }
 
 } // namespace vdb_isofit

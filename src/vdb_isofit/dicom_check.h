@@ -33,16 +33,14 @@ namespace vdb_isofit {
 /// a first element of group 0002 or 0008, little endian, with a plausible header.
 bool looks_like_dicom(const unsigned char* data, size_t size);
 
-/// looks_like_dicom() on the first bytes of the file at `path` (false when it cannot be read).
-bool file_looks_like_dicom(const std::string& path);
-
 /// Walk the DICOM stream of `size` bytes (see the file comment); throws InputError naming `label` (the
 /// file's path), the element and the byte offset where it is cut short. Does nothing for bytes that do not
 /// look like DICOM (looks_like_dicom()).
 void check_dicom_bytes(const unsigned char* data, size_t size, const std::string& label);
 
-/// check_dicom_bytes() on the file at `path` (memory-mapped; only the element headers are touched). Does
-/// nothing for a path that is not a non-empty regular file (the reader then names that problem).
-void check_dicom_file(const std::string& path);
+/// check_dicom_bytes() on the file at `path` (memory-mapped; only the element headers are touched); returns
+/// whether it looks like DICOM (then it passed the walk). Does nothing, and returns false, for a path that
+/// is not a non-empty regular file (the reader then names that problem).
+bool check_dicom_file(const std::string& path);
 
 } // namespace vdb_isofit

@@ -73,20 +73,21 @@ fs::path data_file(const std::string& header, const std::string& name)
 /// quotes a line (or a file) it refuses in a message of at most 1 KB, after a prefix of up to ~100 bytes.
 constexpr size_t kNrrdMaxFieldLine = 512;
 
+/// For the '%' at `i` of `s`: the offset after a "%<digits>d" conversion, or npos when what follows is not
+/// one ("%%" is none either: callers skip it first).
+size_t int_conversion_end(const std::string& s, size_t i)
+{
+    size_t j = i + 1;
+    while (j < s.size() && std::isdigit((unsigned char)s[j])) ++j;
+    return j < s.size() && s[j] == 'd' ? j + 1 : std::string::npos;
+}
+
 /// Whether teem takes a NRRD "data file" value as a file-name pattern ("slice%03d.raw 1 40 1"): its first
 /// '%' that is not "%%" is followed by digits and 'd' (teem's _nrrdContainsPercentThisAndMore).
 bool nrrd_is_pattern(const std::string& value)
 {
-    for (size_t i = value.find('%'); i != std::string::npos; i = value.find('%', i)) {
-        if (i + 1 >= value.size()) return false;
-        if (value[i + 1] == '%') {
-            i += 2;
-            continue;
-        }
-        size_t j = i + 1;
-        while (j < value.size() && std::isdigit((unsigned char)value[j])) ++j;
-        return j < value.size() && value[j] == 'd';
-    }
+    for (size_t i = value.find('%'); i != std::string::npos; i = value.find('%', i + 2))
+        if (i + 1 >= value.size() || value[i + 1] != '%') return int_conversion_end(value, i) != std::string::npos;
     return false;
 }
 
@@ -111,13 +112,12 @@ void nrrd_pattern_files(const std::string& path, const std::string& value, DataL
             ++i;
             continue;
         }
-        size_t j = i + 1;
-        while (j < format.size() && std::isdigit((unsigned char)format[j])) ++j;
-        if (j >= format.size() || format[j] != 'd' || j - i - 1 > 2 || ++conversions > 1)
+        const size_t e = int_conversion_end(format, i);
+        if (e == std::string::npos || e - i - 2 > 2 || ++conversions > 1) // e - i - 2: the width's digits
             throw InputError(what + ", whose name holds a '%' other than one %d (with a width of at most two "
                              "digits) and \"%%\"; ITK would hand it to printf as the format. Correct the "
                              "header's data file line (it is text), or save the volume as one file");
-        i = j;
+        i = e - 1;
     }
     long long num[3] = {0, 0, 0};
     const char* p = value.c_str() + (cut == std::string::npos ? value.size() : cut);

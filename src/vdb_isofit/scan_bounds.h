@@ -42,8 +42,8 @@ void check_header_fields(const std::string& path, const std::string& format);
 /// it names, each like a single data file; a pattern's name may hold one %d (width of two digits at most)
 /// besides "%%", its numbers lie within 10^9, and up to 10^5 files (ITK's reader hands the pattern to
 /// sprintf). MetaImage lists and patterns are refused. A data file that is not a regular file (a device,
-/// a pipe) is refused (NRRD's data files are checked by check_header_fields(), which must run first). Cost: reading the header again (up to 1 MB), plus one inflate pass for compressed
-/// data; memory O(64 KB).
+/// a pipe) is refused (NRRD's data files are checked by check_header_fields(), which must run first).
+/// Cost: reading the header again (up to 1 MB), plus one inflate pass for compressed data; memory O(64 KB).
 void check_announced_size(const std::string& path, const AnnouncedScan& scan);
 
 } // namespace vdb_isofit

@@ -339,7 +339,7 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
     else if (mincName) named = "minc", label = "MINC";
     // GDCM asserts on a DICOM stream cut short inside an element, already in CanReadFile: walk its
     // structure first (dicom_check.h). Nothing to walk for other content.
-    if (named.empty()) check_dicom_file(path);
+    const bool dicomContent = named.empty() && check_dicom_file(path);
     if (!named.empty())
         ios.erase(std::remove_if(ios.begin(), ios.end(), [&](const auto& c) { return c.first != named; }), ios.end());
     std::string format;
@@ -363,7 +363,7 @@ ScanVolume read_with(const std::string& path, const ScanReadOptions& options)
                          "after its real format");
     // A file that starts as DICOM and passed the walk but that GDCM does not take: cut short between two
     // elements (the walk cannot tell where a data set should end), or no image in it.
-    if (!io && file_looks_like_dicom(path))
+    if (!io && dicomContent)
         throw InputError("'" + printable(path) + "' starts as a DICOM file but GDCM does not read an image from it: "
                          "it is truncated or holds no pixel data; re-export or copy the file again");
     if (!io)

@@ -8,6 +8,7 @@
 #include "vdb_isofit/vdb_check.h"
 
 #include "vdb_isofit/errors.h"
+#include "vdb_isofit/mapped_file.h"
 #include "vdb_isofit/printable.h"
 
 #include <openvdb/Grid.h>
@@ -22,10 +23,6 @@
 #include <map>
 #include <sstream>
 
-#include <fcntl.h>
-#include <sys/mman.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 namespace vdb_isofit {
 
@@ -498,28 +495,17 @@ VdbLayout check_vdb_bytes(const unsigned char* data, size_t size, const std::str
 
 VdbLayout check_vdb_file(const std::string& path)
 {
-    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) throw InputError("cannot open '" + path + "': " + std::strerror(errno) + "; check the path");
-    struct stat st;
-    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-        ::close(fd);
+    const detail::MappedFile file(path);
+    switch (file.status()) {
+    case detail::MappedFile::Status::Ok: break;
+    case detail::MappedFile::Status::CannotOpen:
+        throw InputError("cannot open '" + path + "': " + file.reason() + "; check the path");
+    case detail::MappedFile::Status::NotRegular:
         throw InputError("cannot read '" + path + "': not a regular file; pass a .vdb file");
+    case detail::MappedFile::Status::Empty: throw InputError("'" + path + "' is empty; pass an OpenVDB .vdb file");
+    case detail::MappedFile::Status::MapFailed: throw InputError("cannot read '" + path + "': " + file.reason());
     }
-    const size_t size = size_t(st.st_size);
-    if (size == 0) {
-        ::close(fd);
-        throw InputError("'" + path + "' is empty; pass an OpenVDB .vdb file");
-    }
-    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd, 0);
-    ::close(fd);
-    if (map == MAP_FAILED) throw InputError("cannot read '" + path + "': " + std::strerror(errno));
-    struct Unmap
-    {
-        void* p;
-        size_t n;
-        ~Unmap() { ::munmap(p, n); }
-    } unmap{map, size};
-    return check_vdb_bytes(static_cast<const unsigned char*>(map), size, path);
+    return check_vdb_bytes(file.data(), file.size(), path);
 }
 
 } // namespace vdb_isofit
