@@ -736,6 +736,79 @@ TEST_CASE("Auto: paper fits that fail many projections at level 0 before the ada
     CHECK_THROWS_AS(extract(make_volume(make_level_set_grid(sphere_shape(10.0), 1.0)), bad), OptionError);
 }
 
+/// A ball of radius 24 voxels with two upright ears (capsules of radius 8 voxels, 32 long) whose surfaces
+/// are 2 voxels apart (the bunny's ears): max dilation fills the gap at the coarse levels. One component,
+/// genus 0.
+TestShape eared_ball(double h)
+{
+    const double body = 24.0 * h, ear = 8.0 * h, x = ear + 1.0 * h, z0 = 12.0 * h, z1 = 44.0 * h;
+    TestShape s;
+    s.name = "eared ball";
+    s.sdf = [=](const Vec3& p) {
+        auto capsule = [&](double cx) {
+            const double z = std::clamp(p[2], z0, z1);
+            return (p - Vec3(cx, 0.0, z)).length() - ear;
+        };
+        return std::min({p.length() - body, capsule(-x), capsule(x)});
+    };
+    s.bounds = openvdb::BBoxd(Vec3(-body, -body, -body), Vec3(body, body, z1 + ear));
+    s.components = 1;
+    s.eulerCharacteristic = 2;
+    return s;
+}
+
+TEST_CASE("Auto: a paper fit stopped at level 0 hands over to the topology path before the retry on fewer levels",
+          "[topology_fit][fit]")
+{
+    // With the stop at any failed projection, the slotted blocks' and the close spheres' first paper fits
+    // stop at level 0. The topology path then runs before the paper path on one level fewer; where it
+    // reaches S^0 with every vertex on it and no folded edge, it is the output (the same mesh as the
+    // topology path asked for) and the retry does not run; otherwise the retry runs and is weighed as before.
+    int handedOver = 0, retried = 0;
+    for (double h : {0.005, 1.0, 3.7}) {
+        for (const TestShape& shape : {eared_ball(h), slotted_block(h)}) {
+            const Volume vol = make_volume(make_fog_grid(shape, h));
+            ExtractOptions eager;
+            eager.paperAbortFailureShare = 1e-12;
+            eager.paperAbortMinFailures = 0;
+            std::vector<std::string> lines;
+            eager.fit.progress = [&lines](const std::string& l) { lines.push_back(l); };
+            const FitResult e = extract(vol, eager);
+            const bool retryRan = std::any_of(lines.begin(), lines.end(), [](const std::string& l) {
+                return l.find("path: paper on ") != std::string::npos;
+            });
+            INFO(shape.name << ", voxel " << h << ": " << e.stats.path << " " << e.stats.levels << " levels ("
+                            << e.stats.pathReason << ")");
+            if (e.stats.pathReason.find("(stopped there)") == std::string::npos) continue;
+            CHECK_FALSE(e.stats.aborted);
+            CHECK(validate(e.mesh, ValidateOptions{0.0, 180.0, false}).ok());
+            if (e.stats.pathReason.find("level(s) not run") != std::string::npos) {
+                ++handedOver;
+                CHECK(e.stats.path == "topology");
+                CHECK(e.stats.projectionFailures == 0);
+                CHECK(e.stats.foldedEdgesAfterRepair == 0);
+                CHECK(std::max(e.stats.error.maxVoxels, e.stats.error.vertexMaxVoxels) <= 1.0);
+                CHECK(e.stats.topologyMaxErrorVoxels >= 0.0);
+                CHECK_FALSE(retryRan);
+                ExtractOptions topo = eager;
+                topo.fit.progress = nullptr;
+                topo.path = FitPath::Topology;
+                const FitResult t = extract(vol, topo);
+                CHECK(e.mesh.points == t.mesh.points);
+                CHECK(e.mesh.triangles == t.mesh.triangles);
+                const MeshTopology mt = mesh_topology(e.mesh);
+                CHECK(mt.components == shape.components);
+                CHECK(mt.euler == shape.eulerCharacteristic);
+            } else {
+                CHECK(retryRan);
+                retried += retryRan;
+            }
+        }
+    }
+    INFO("handed over " << handedOver << ", retried " << retried);
+    CHECK(handedOver >= 1);
+}
+
 TEST_CASE("fit: abortLevel0FailureShare stops at level 0 before the adaptive passes where projections failed", "[fit]")
 {
     // the gap the slotted block's coarse levels fill: its level-0 fit before the adaptive passes (after the

@@ -1113,6 +1113,26 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
         return pyr.stats.automatic && pyr.levels.size() >= 2 && !reached(s) &&
                (s.aborted || !saturated(s) || s.foldedEdgesAfterRepair > 0);
     };
+    // A paper fit stopped at level 0 (many failed projections: coarse levels filled concavities) rarely
+    // recovers on one level fewer: on the benchmark its five such cases' retries ended 1.06-3 voxels off S^0
+    // with folded edges, or stopped too, and cost a second paper fit (bunny_ls 0.58 of 4.2 s). So the
+    // topology path runs first there, and ends the search when it reaches S^0 with every vertex on it, no
+    // folded edge, within the budget; otherwise the retry runs as below and is weighed against it (femur_fog,
+    // whose first fit was not stopped, keeps its retry: 0.35 voxels against the topology path's 0.46 with 1
+    // vertex off S^0).
+    if (paper.stats.aborted && retry_for(paper.stats) && !topoFit) {
+        const bool usable = run_topology(why.str());
+        topo_text(why);
+        const FitStats& t = topoFit->stats;
+        if (usable && reached(t) && t.projectionFailures == 0 && within_budget(t)) {
+            FitResult r = std::move(*topoFit);
+            why << ": the topology path reaches S^0 with every vertex on it";
+            if (budgeted) why << ", within " << budget_text();
+            why << ": taken, the paper path on " << L << " level(s) not run";
+            stamp(r, why.str(), paperMiss, auto_miss_voxels(r.stats));
+            return r;
+        }
+    }
     if (retry_for(paper.stats)) {
         run_fewer();
         const FitStats& fs = fewerFit->stats;
@@ -1126,8 +1146,9 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
               << auto_miss_voxels(r.stats) << " voxels, 0 failed projections, " << r.stats.triangles
               << " triangles <= the topology path's budget " << std::setprecision(0) << retryBudget
               << " (" << std::setprecision(2) << o.topologyTrianglesOfMC << " x MC's " << mcTriangles
-              << "): taken, the topology path not run";
-            stamp(r, s.str(), paperMiss, -1.0);
+              << "): taken" << (topoFit ? "" : ", the topology path not run");
+            const bool topoRan = topoFit && !topoFit->stats.topologyStalled;
+            stamp(r, s.str(), paperMiss, topoRan ? auto_miss_voxels(topoFit->stats) : -1.0);
             return r;
         }
     }
