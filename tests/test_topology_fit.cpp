@@ -390,6 +390,70 @@ TEST_CASE("base map: the batched collapse loop makes the edits of the one-at-a-t
                     OptionError);
 }
 
+TEST_CASE("base map: the parallel block sweep gives one map for any thread count, and a valid one", "[topology_fit]")
+{
+    // BaseMapOptions::parallelBlocks: the first sweep collapses block interiors concurrently; the blocks
+    // never touch what another reads, so the map must be the same bit for bit for 1, 2 and 4 threads, and
+    // as valid as the global loop's (same topology, every fine vertex within the bound, the target reached).
+    for (double h : {0.005, 1.0, 3.7}) {
+        const TestShape shape = perforated_shell(h);
+        const Mesh fine = extract_base_mesh(*make_volume(make_level_set_grid(shape, h)).phi);
+        BaseMapOptions o;
+        o.voxelSize = h;
+        {
+            // by default a surface of 28 voxels is the global loop's alone (minBlockVoxels)
+            BaseMapStats st0;
+            build_base_map(fine, o, &st0);
+            CHECK(st0.blockCollapses == 0);
+            CHECK(st0.collapses > 0);
+        }
+        o.minBlockVoxels = 9.0; // 3 x 3 x 3 blocks of 9.3 voxels: borders everywhere
+        std::vector<BaseMap> maps;
+        std::vector<BaseMapStats> stats;
+        for (int threads : {1, 2, 4}) {
+            tbb::global_control c(tbb::global_control::max_allowed_parallelism, size_t(threads));
+            stats.emplace_back();
+            maps.push_back(build_base_map(fine, o, &stats.back()));
+        }
+        const BaseMapStats& st = stats[0];
+        INFO("voxel " << h << ": " << st.fineTriangles << " -> " << st.baseTriangles << ", " << st.collapses
+                      << " collapses, " << st.blockCollapses << " in blocks");
+        CHECK(o.parallelBlocks > 1);
+        CHECK(st.blockCollapses > st.collapses / 3); // measured 53% on this small shell
+        CHECK(st.blockCollapses < st.collapses);     // the borders are the global loop's
+        for (size_t k = 1; k < maps.size(); ++k) {
+            CHECK(stats[k].collapses == st.collapses);
+            CHECK(stats[k].blockCollapses == st.blockCollapses);
+            CHECK(maps[k].base.points == maps[0].base.points);
+            CHECK(maps[k].base.triangles == maps[0].base.triangles);
+            CHECK(maps[k].fineFace == maps[0].fineFace);
+            CHECK(maps[k].patchTris == maps[0].patchTris);
+        }
+        CHECK(validate(maps[0].base, ValidateOptions{0.0, 180.0, false}).ok());
+        const MeshTopology a = mesh_topology(fine), b = mesh_topology(maps[0].base);
+        CHECK(a.components == b.components);
+        CHECK(a.euler == b.euler);
+        CHECK(st.baseTriangles <= st.targetTriangles + 2);
+        CHECK(st.maxAssignedDistance <= o.maxErrorVoxels * h * (1 + 1e-12));
+        for (size_t v = 0; v < fine.vertexCount(); ++v) CHECK(maps[0].fineFace[v] >= 0);
+        // the global loop alone reaches the same target with the same topology
+        BaseMapOptions one = o;
+        one.parallelBlocks = 1;
+        BaseMapStats st1;
+        const BaseMap global = build_base_map(fine, one, &st1);
+        CHECK(st1.blockCollapses == 0);
+        CHECK(mesh_topology(global.base).euler == a.euler);
+        CHECK(st1.baseTriangles <= st1.targetTriangles + 2);
+    }
+    const Mesh small = extract_base_mesh(*make_volume(make_level_set_grid(two_spheres(1.0, 2.0), 1.0)).phi);
+    BaseMapOptions bad;
+    bad.parallelBlocks = -1;
+    CHECK_THROWS_AS(build_base_map(small, bad), OptionError);
+    bad.parallelBlocks = 3;
+    bad.minBlockVoxels = 0.0;
+    CHECK_THROWS_AS(build_base_map(small, bad), OptionError);
+}
+
 TEST_CASE("base map: giveUpAboveTarget stops a map that cannot reach its target after the first sweep", "[topology_fit]")
 {
     for (double h : {0.005, 1.0, 3.7}) {

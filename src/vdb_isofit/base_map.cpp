@@ -385,7 +385,11 @@ public:
     /// Apply assignFine()'s result (the lists of the edited triangles must have been cleared).
     void commitAssign(const std::vector<int>& cand, const std::vector<int>& assign, double farthest)
     {
-        maxAssigned2 = std::max(maxAssigned2, farthest);
+        commitAssign(cand, assign, farthest, maxAssigned2);
+    }
+    void commitAssign(const std::vector<int>& cand, const std::vector<int>& assign, double farthest, double& maxA)
+    {
+        maxA = std::max(maxA, farthest);
         for (size_t i = 0; i < cand.size(); ++i) {
             faceVerts[assign[i]].push_back(cand[i]);
             fineFace[cand[i]] = assign[i];
@@ -483,7 +487,7 @@ public:
     /// Evaluate queue entry (a, b), a < b, against the present mesh, read-only: skipped when an endpoint is
     /// gone or the edge no longer exists; else the full-edge collapse, then the half-edge ones b -> a and
     /// a -> b, the first that passes. d.kept < 0 when none does.
-    void evaluate(int a, int b, Scratch& s, Decision& d) const
+    void evaluate(int a, int b, Scratch& s, Decision& d, int block = -1) const
     {
         d.a = a;
         d.b = b;
@@ -496,6 +500,10 @@ public:
         if (!hasEdge(a, b)) return;
         for (int w : {a, b})
             for (int t : vt[w]) d.region.insert(d.region.end(), T[t].begin(), T[t].end());
+        // in a block of the parallel sweep only edits whose region the block owns (left to the global loop)
+        if (block >= 0 &&
+            std::any_of(d.region.begin(), d.region.end(), [&](int x) { return blockOf[size_t(x)] != block; }))
+            return;
         if (!linkOk(b, a, s)) {
             ++d.link;
             return;
@@ -513,6 +521,13 @@ public:
     /// Apply an evaluated collapse (d.kept >= 0) to the mesh and the map.
     void apply(const Decision& d)
     {
+        apply(d, aliveTris, maxAssigned2);
+        ++stats.collapses;
+    }
+    /// The same, counting the removed triangles off `alive` and the farthest assignment into `maxA` (a
+    /// block of the parallel sweep keeps its own).
+    void apply(const Decision& d, size_t& alive, double& maxA)
+    {
         const int u = d.removed, v = d.kept;
         for (int w : {u, v}) {
             if (w == v && !d.moved) break;
@@ -522,7 +537,7 @@ public:
             const Tri& c = T[t];
             if (c[0] == v || c[1] == v || c[2] == v) {
                 triAlive[t] = 0;
-                --aliveTris;
+                --alive;
                 for (int y : c)
                     if (y != u) vt[y].erase(std::find(vt[y].begin(), vt[y].end(), t));
             }
@@ -535,8 +550,7 @@ public:
         vt[u].clear();
         vertAlive[u] = 0;
         P[v] = d.pv;
-        commitAssign(d.cand, d.assign, d.farthest);
-        ++stats.collapses;
+        commitAssign(d.cand, d.assign, d.farthest, maxA);
     }
 
     /// Flip edge (u, v) when it lowers the valence deviation, keeps shapes and the map (base_map.h).
@@ -634,9 +648,114 @@ public:
         return true;
     }
 
+    using Entry = std::tuple<double, int, int>;
+
+    /// The first sweep of the collapses in parallel over a fixed grid of blocks (BaseMapOptions::
+    /// parallelBlocks across the fine vertices' box, cubic cells): a vertex belongs to the block of its fine
+    /// position, and a block collapses, shortest edge first and one at a time, only edges whose region
+    /// (their endpoints and the vertices of their triangles, everything an edit reads or writes) lies in the
+    /// block, down to its share of the target. Two such edits in different blocks touch disjoint vertices,
+    /// triangles and fine vertices (a vertex next to another block's is never in a block's region, so no
+    /// block changes what another reads), so each block's edits, and the result, do not depend on the
+    /// thread count nor on the order the blocks run in. The edges along the block borders are left to the
+    /// global loop (run()), which then sees the block interiors already coarse.
+    void blockSweep(size_t target)
+    {
+        const int across = opt.parallelBlocks;
+        Vec3 lo(std::numeric_limits<double>::infinity()), hi(-std::numeric_limits<double>::infinity());
+        for (size_t v = 0; v < P0.size(); ++v)
+            if (vertAlive[v])
+                for (int i = 0; i < 3; ++i) {
+                    lo[i] = std::min(lo[i], P0[v][i]);
+                    hi[i] = std::max(hi[i], P0[v][i]);
+                }
+        const Vec3 ext = hi - lo;
+        const double longest = std::max({ext[0], ext[1], ext[2]});
+        if (!(longest > 0)) return;
+        // the longest axis in `across` cells of at least minBlockVoxels, the others in as many cells of about
+        // that size as fit (a thin slab of a block would be border only)
+        const double blockEdge = opt.minBlockVoxels * opt.voxelSize;
+        const double cell = longest / std::clamp(std::floor(longest / blockEdge), 1.0, double(across));
+        int n[3];
+        double size[3];
+        for (int i = 0; i < 3; ++i) {
+            n[i] = std::clamp(int(std::lround(ext[i] / cell)), 1, across);
+            size[i] = ext[i] / double(n[i]);
+        }
+        const int blocks = n[0] * n[1] * n[2];
+        if (blocks < 2) return;
+        blockOf.assign(P0.size(), -1);
+        for (size_t v = 0; v < P0.size(); ++v) {
+            int c[3];
+            for (int i = 0; i < 3; ++i)
+                c[i] = size[i] > 0 ? std::clamp(int((P0[v][i] - lo[i]) / size[i]), 0, n[i] - 1) : 0;
+            blockOf[v] = (c[2] * n[1] + c[1]) * n[0] + c[0];
+        }
+        // a block's triangles (all corners its own) and their edges: an edge of a triangle that reaches into
+        // another block keeps that block's vertex in its region for the whole sweep
+        std::vector<size_t> blockTris(size_t(blocks), 0);
+        std::vector<std::vector<Entry>> blockEdges(static_cast<size_t>(blocks));
+        for (size_t t = 0; t < T.size(); ++t) {
+            if (!triAlive[t]) continue;
+            const int b = blockOf[size_t(T[t][0])];
+            if (blockOf[size_t(T[t][1])] != b || blockOf[size_t(T[t][2])] != b) continue;
+            ++blockTris[size_t(b)];
+            for (int i = 0; i < 3; ++i) {
+                const int a = T[t][i], c = T[t][(i + 1) % 3];
+                if (a < c) blockEdges[size_t(b)].emplace_back((P[a] - P[c]).lengthSqr(), a, c);
+            }
+        }
+        struct Tally
+        {
+            size_t alive = 0, collapses = 0, link = 0, shape = 0, map = 0;
+            double maxA = 0.0;
+        };
+        std::vector<Tally> tally(static_cast<size_t>(blocks));
+        const double share = double(target) / double(aliveTris);
+        tbb::enumerable_thread_specific<Scratch> scratch;
+        tbb::parallel_for(tbb::blocked_range<int>(0, blocks, 1), [&](const tbb::blocked_range<int>& r) {
+            Scratch& s = scratch.local();
+            Decision d;
+            for (int b = r.begin(); b != r.end(); ++b) {
+                Tally& y = tally[size_t(b)];
+                y.alive = blockTris[size_t(b)];
+                const size_t goal = size_t(std::ceil(share * double(y.alive)));
+                std::priority_queue<Entry, std::vector<Entry>, std::greater<Entry>> q(std::greater<Entry>(),
+                                                                                      std::move(blockEdges[size_t(b)]));
+                while (!q.empty() && y.alive > goal) {
+                    const auto [len2, a, c] = q.top();
+                    q.pop();
+                    (void)len2;
+                    if (!vertAlive[size_t(a)] || !vertAlive[size_t(c)]) continue;
+                    evaluate(a, c, s, d, b);
+                    y.link += d.link;
+                    y.shape += d.shape;
+                    y.map += d.map;
+                    if (d.kept < 0) continue;
+                    apply(d, y.alive, y.maxA);
+                    ++y.collapses;
+                    neighbours(d.kept, s.nv);
+                    for (int w : s.nv)
+                        if (blockOf[size_t(w)] == b)
+                            q.emplace((P[d.kept] - P[w]).lengthSqr(), std::min(d.kept, w), std::max(d.kept, w));
+                }
+            }
+        });
+        for (size_t b = 0; b < tally.size(); ++b) {
+            const Tally& y = tally[b];
+            aliveTris -= blockTris[b] - y.alive;
+            stats.collapses += y.collapses;
+            stats.blockCollapses += y.collapses;
+            stats.rejectedLink += y.link;
+            stats.rejectedShape += y.shape;
+            stats.rejectedMap += y.map;
+            maxAssigned2 = std::max(maxAssigned2, y.maxA);
+        }
+    }
+
     void run(size_t target)
     {
-        using Entry = std::tuple<double, int, int>;
+        if (opt.parallelBlocks > 1 && aliveTris > target) blockSweep(target);
         // The collapse loop pops edges shortest first. It evaluates the next `batch` entries at once, read-only
         // and in parallel, against the mesh as it is, then applies them one by one in queue order: an entry
         // whose region (its endpoints and their triangles' vertices) an earlier entry of the batch changed is
@@ -740,6 +859,7 @@ public:
     std::vector<char> triAlive, vertAlive;
     std::vector<std::vector<int>> vt, faceVerts;
     std::vector<int> fineFace;
+    std::vector<int> blockOf;    ///< block of each vertex in the parallel sweep (blockSweep())
     std::vector<Vec3> fineN;
     std::vector<Vec3> fineC;     ///< bounding sphere of each fine triangle: centre ...
     std::vector<double> fineR;   ///< ... and radius
@@ -762,11 +882,11 @@ BaseMap build_base_map(const Mesh& fine, const BaseMapOptions& o, BaseMapStats* 
     if (!(o.voxelSize > 0) || !(o.trianglesPerBase >= 1) || !(o.maxEdgeVoxels > 0) || !(o.maxErrorVoxels > 0) ||
         !(o.maxNormalDeviationDegrees > 0 && o.maxNormalDeviationDegrees <= 180) ||
         !(o.maxTurnDegrees > 0 && o.maxTurnDegrees <= 180) || !(o.minAngleDegrees >= 0 && o.minAngleDegrees <= 60) ||
-        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0 || o.batch < 1 ||
+        o.maxValence < 4 || o.passes < 1 || o.flipRounds < 0 || o.smoothRounds < 0 || o.batch < 1 || o.parallelBlocks < 0 || !(o.minBlockVoxels > 0) ||
         !(o.giveUpAboveTarget == 0.0 || o.giveUpAboveTarget > 1.0))
         throw OptionError("build_base_map: need voxelSize > 0, trianglesPerBase >= 1, maxEdgeVoxels > 0, "
                           "maxErrorVoxels > 0, angles in range, maxValence >= 4, passes >= 1, flipRounds and smoothRounds >= 0, "
-                          "batch >= 1, giveUpAboveTarget 0 or > 1");
+                          "batch >= 1, parallelBlocks >= 0, minBlockVoxels > 0, giveUpAboveTarget 0 or > 1");
     const ValidationReport rep = validate(fine, ValidateOptions{0.0, 180.0, false});
     if (!rep.ok()) throw InputError("build_base_map: the fine mesh must be closed, manifold and oriented: " + rep.message);
     BaseMapStats st;

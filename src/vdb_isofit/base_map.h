@@ -25,7 +25,10 @@
 /// Units: world units for positions; option lengths in voxels of the fine mesh's level (voxelSize).
 /// Then edge flips towards valence 6 and tangential smoothing of the base vertices on the fine surface
 /// (each kept only when the map stays valid), for the shape of the refined output.
-/// Fixed order (edge length, then vertex indices), the same result for any thread count: the collapse loop
+/// The same result for any thread count. The first sweep runs in parallel over a fixed grid of spatial
+/// blocks (BaseMapOptions::parallelBlocks): each block collapses, shortest edge first, the edges whose whole
+/// region (endpoints and the vertices of their triangles) it holds, so blocks never read what another
+/// writes. Then the global loop takes every edge in a fixed order (edge length, then vertex indices): it
 /// evaluates the next BaseMapOptions::batch queue entries in parallel, read-only, and applies them in queue
 /// order, evaluating again an entry whose region an earlier one changed (base_map.cpp), so its edits are
 /// those of the one-at-a-time loop; flips and smoothing are serial. Cost O(F log F) for the queue plus
@@ -70,6 +73,16 @@ struct BaseMapOptions
     /// of the one-at-a-time loop (1) for any value, only the time depends on it (hand level set, MC + base
     /// map + topology fit, 2 threads: 1 4.2-5.1 s, 8 3.6 s, 16 3.5-3.6 s, 32 3.5-3.6 s, 64 3.7-3.8 s)
     int batch = 16;
+    /// the first sweep of the collapses runs in parallel over a grid of up to this many blocks along the
+    /// fine mesh's longest box axis (cubic cells of at least minBlockVoxels; base_map.cpp blockSweep()), each
+    /// block collapsing the edges whose region it holds, then the global loop the rest; 0 or 1 = the global
+    /// loop alone. The result depends on these values, never on the thread count. (>= 0)
+    int parallelBlocks = 3;
+    /// smallest block edge, voxels (> 0): on small surfaces the block borders, which the global loop takes
+    /// last, are a large share and the base gets worse (soak seeds 1..300 at 10-15 voxel blocks: 17% more
+    /// vertices left off S^0 and 26% more folded edges by the topology path); 64 leaves every surface under
+    /// 128 voxels across to the global loop
+    double minBlockVoxels = 64.0;
     /// > 1: stop after the first sweep when the base is still above this multiple of the target (the surface
     /// does not coarsen under the bounds: noisy scans), and return an empty map with BaseMapStats::stalled
     /// set, without the flips, smoothing and patches; 0 = always finish (>= 0, not in (0, 1])
@@ -81,6 +94,7 @@ struct BaseMapStats
     size_t fineTriangles = 0, baseTriangles = 0, baseVertices = 0;
     size_t targetTriangles = 0; ///< the count the collapses aimed at (at least 4)
     size_t collapses = 0, flips = 0, smoothed = 0;
+    size_t blockCollapses = 0;  ///< of the collapses, those of the parallel block sweep (BaseMapOptions::parallelBlocks)
     size_t rejectedLink = 0;    ///< link condition or valence
     size_t rejectedShape = 0;   ///< turn, fold, small angle, long edge
     size_t rejectedMap = 0;     ///< a fine vertex would be too far from (or facing away from) the base

@@ -820,7 +820,7 @@ FitResult extract_topology(const Volume& volume, const Pyramid& pyr, const std::
     {
         std::ostringstream s;
         s << "base map of level 0: " << bms.fineTriangles << " -> " << bms.baseTriangles << " triangles, "
-          << bms.collapses << " collapses, " << bms.flips << " flips, " << bms.smoothed << " smoothing moves, refused " << bms.rejectedLink << " link, "
+          << bms.collapses << " collapses (" << bms.blockCollapses << " in parallel blocks), " << bms.flips << " flips, " << bms.smoothed << " smoothing moves, refused " << bms.rejectedLink << " link, "
           << bms.rejectedShape << " shape, " << bms.rejectedMap << " map; farthest fine vertex " << std::fixed
           << std::setprecision(2) << bms.maxAssignedDistance / f0.voxelSize << " voxels, " << std::setprecision(3)
           << bms.seconds << " s";
