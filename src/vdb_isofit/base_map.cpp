@@ -651,7 +651,7 @@ public:
     using Entry = std::tuple<double, int, int>;
 
     /// The first sweep of the collapses in parallel over a fixed grid of blocks (BaseMapOptions::
-    /// parallelBlocks across the fine vertices' box, cubic cells): a vertex belongs to the block of its fine
+    /// parallelBlocks and minBlockVoxels over the fine vertices' box): a vertex belongs to the block of its fine
     /// position, and a block collapses, shortest edge first and one at a time, only edges whose region
     /// (their endpoints and the vertices of their triangles, everything an edit reads or writes) lies in the
     /// block, down to its share of the target. Two such edits in different blocks touch disjoint vertices,

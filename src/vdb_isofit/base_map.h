@@ -74,9 +74,10 @@ struct BaseMapOptions
     /// map + topology fit, 2 threads: 1 4.2-5.1 s, 8 3.6 s, 16 3.5-3.6 s, 32 3.5-3.6 s, 64 3.7-3.8 s)
     int batch = 16;
     /// the first sweep of the collapses runs in parallel over a grid of up to this many blocks along the
-    /// fine mesh's longest box axis (cubic cells of at least minBlockVoxels; base_map.cpp blockSweep()), each
-    /// block collapsing the edges whose region it holds, then the global loop the rest; 0 or 1 = the global
-    /// loop alone. The result depends on these values, never on the thread count. (>= 0)
+    /// fine mesh's longest box axis, at least minBlockVoxels each, and as many of about that size along the
+    /// other axes as fit (base_map.cpp blockSweep()), each block collapsing the edges whose region it holds,
+    /// then the global loop the rest; 0 or 1 = the global loop alone. The result depends on these values,
+    /// never on the thread count. (>= 0)
     int parallelBlocks = 3;
     /// smallest block edge, voxels (> 0): on small surfaces the block borders, which the global loop takes
     /// last, are a large share and the base gets worse (soak seeds 1..300 at 10-15 voxel blocks: 17% more

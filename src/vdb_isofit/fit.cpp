@@ -1117,9 +1117,10 @@ FitResult extract(const Volume& volume, const Pyramid& pyr, const std::vector<Le
     // recovers on one level fewer: on the benchmark its five such cases' retries ended 1.06-3 voxels off S^0
     // with folded edges, or stopped too, and cost a second paper fit (bunny_ls 0.58 of 4.2 s). So the
     // topology path runs first there, and ends the search when it reaches S^0 with every vertex on it, no
-    // folded edge, within the budget; otherwise the retry runs as below and is weighed against it (femur_fog,
-    // whose first fit was not stopped, keeps its retry: 0.35 voxels against the topology path's 0.46 with 1
-    // vertex off S^0).
+    // folded edge, within the budget; otherwise the retry runs as below: taken at once where it reaches S^0
+    // with every vertex on it within MC's share (which the topology path here did not), else weighed against
+    // the topology path's output. (femur_fog, whose first fit was not stopped, keeps its retry: 0.35 voxels
+    // against the topology path's 0.46 with 1 vertex off S^0.)
     if (paper.stats.aborted && retry_for(paper.stats) && !topoFit) {
         const bool usable = run_topology(why.str());
         topo_text(why);
