@@ -803,7 +803,7 @@ TEST_CASE("Auto: paper fits that fail many projections at level 0 before the ada
 /// A ball of radius 24 voxels with two upright ears (capsules of radius 8 voxels, 32 long) whose surfaces
 /// are 2 voxels apart (the bunny's ears): max dilation fills the gap at the coarse levels. One component,
 /// genus 0.
-TestShape eared_ball(double h)
+static TestShape eared_ball(double h)
 {
     const double body = 24.0 * h, ear = 8.0 * h, x = ear + 1.0 * h, z0 = 12.0 * h, z1 = 44.0 * h;
     TestShape s;
@@ -824,10 +824,13 @@ TestShape eared_ball(double h)
 TEST_CASE("Auto: a paper fit stopped at level 0 hands over to the topology path before the retry on fewer levels",
           "[topology_fit][fit]")
 {
-    // With the stop at any failed projection, the slotted blocks' and the close spheres' first paper fits
-    // stop at level 0. The topology path then runs before the paper path on one level fewer; where it
-    // reaches S^0 with every vertex on it and no folded edge, it is the output (the same mesh as the
-    // topology path asked for) and the retry does not run; otherwise the retry runs and is weighed as before.
+    // With the stop at any failed projection, the eared ball's and the slotted block's first paper fits
+    // stop at level 0 (the ears' gap and the slot filled at the coarse levels). The topology path then runs
+    // before the paper path on one level fewer; where it reaches S^0 with every vertex on it and no folded
+    // edge, it is the output (the same mesh as the topology path asked for) and the retry does not run;
+    // otherwise the retry runs and is weighed as before. Measured: handed over at voxel 0.005 and 3.7 (the
+    // eared ball), retried at 1 (its topology output keeps a folded edge) and for the slotted block (its
+    // sharp edges leave topology-path vertices off S^0).
     int handedOver = 0, retried = 0;
     for (double h : {0.005, 1.0, 3.7}) {
         for (const TestShape& shape : {eared_ball(h), slotted_block(h)}) {
