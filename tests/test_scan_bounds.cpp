@@ -358,6 +358,10 @@ TEST_CASE("fuzz findings: a gzip stream whose check value fails, a runaway NDims
         // "ElementDataFile = <CR>LOCAL": to MetaIO (which strips white space at a value's end only) the
         // missing file "<CR>LOCAL"; it leaked its ifstream on the failed open.
         {"mha_data_file_leading_cr_metaio_leak.mha", "/\\x0dLOCAL', which does not exist or cannot be opened"},
+        // "ElementDataFile <NUL>...= LOCAL": a blank before NULs ends MetaIO's name, which is then no
+        // ElementDataFile; it read on to a second header's "ElementDataFile = LOCHL" and leaked its ifstream
+        // (CI's mha fuzz run, seed 1, at a8f3d72); its repeated records are refused first.
+        {"mha_data_file_blank_before_nul_metaio_leak.mha", "has the MetaImage header line 'DimSize = ...' twice"},
         // A Name of 300 characters: MetaIO strcpy's it into a char[255] (glibc aborted the process).
         {"mha_name_value_300_chars_metaio_strcpy_overflow.mha", "whose value is 300 characters long"},
         // A value of 503 bytes (NULs in it), after which the split here stopped and MetaIO did not: it read

@@ -276,9 +276,16 @@ std::vector<MetaRecord> meta_records(const std::string& head)
         while (p < n && !separator(head[p]) && head[p] != '\r' && head[p] != '\n' && p - nameStart < 500) ++p;
         if (p >= n || p - nameStart >= 500) break;
         MetaRecord r;
-        r.name = c_string(head.substr(nameStart, p - nameStart));
+        // MET_Read trims blanks from the end of its name buffer, then uses it as a C string: blanks before a
+        // NUL stay (mha fuzz target in CI: "ElementDataFile <NUL>...= LOCAL" is no ElementDataFile line to
+        // MetaIO, which read on to a later "ElementDataFile = LOCHL", failed to open it and leaked its
+        // ifstream, while the split here, cutting at the NUL first, saw LOCAL).
+        std::string raw = head.substr(nameStart, p - nameStart);
+        size_t keep = raw.size();
+        while (keep > 1 && (raw[keep - 1] == ' ' || raw[keep - 1] == '\t')) --keep;
+        raw.resize(keep);
+        r.name = c_string(raw);
         r.nameBytes = r.name.size();
-        while (!r.name.empty() && (r.name.back() == ' ' || r.name.back() == '\t')) r.name.pop_back();
         while (p < n && !separator(head[p])) ++p;
         while (p < n && (separator(head[p]) || head[p] == ' ' || head[p] == '\t')) ++p;
         if (p >= n) break;
